@@ -1,0 +1,66 @@
+"""Start-state samplers: where the episodes of an edge task begin.
+
+A sampler is any callable ``(n, generator) -> Tensor[n, state_dim]``. Every base environment
+of ``autospec.envs`` holds one (``env.set_start_sampler(s)``) and calls it in ``_reset`` for the
+rows being reset, with the env's own ``torch.Generator`` — collectors never pass reset inputs,
+so the start distribution belongs to the env.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import torch
+
+from autospec.specs import Region, SpecError
+
+__all__ = ["StartSampler", "RegionSampler", "StateSetSampler", "FixedSampler"]
+
+
+class StartSampler(Protocol):
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """``n`` start states, shape ``[n, state_dim]``."""
+        ...
+
+
+@dataclass(frozen=True)
+class RegionSampler:
+    """Uniform over a region (rejection sampling); the region's dims must be ``0..D-1``."""
+
+    region: Region
+    state_dim: int
+
+    def __post_init__(self) -> None:
+        if tuple(self.region.dims) != tuple(range(self.state_dim)):
+            raise SpecError(f"RegionSampler: region {self.region.describe()} is over dims "
+                            f"{self.region.dims}, the state has dims 0..{self.state_dim - 1}")
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.region.sample(n, generator)
+
+
+@dataclass(frozen=True, eq=False)
+class StateSetSampler:
+    """Uniform with replacement over a finite set of states (e.g. arrival states of an edge)."""
+
+    states: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.states.ndim != 2 or self.states.shape[0] == 0:
+            raise SpecError(f"StateSetSampler needs a non-empty [n, d] tensor of states, got "
+                            f"shape {tuple(self.states.shape)}")
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        idx = torch.randint(self.states.shape[0], (n,), generator=generator)
+        return self.states[idx].to(torch.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class FixedSampler:
+    """Always the same state (useful in tests)."""
+
+    state: torch.Tensor
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.state.to(torch.float32).expand(n, -1).clone()
