@@ -266,10 +266,10 @@ class Box(Region):
     def _robustness(self, x: torch.Tensor) -> torch.Tensor:
         lo, hi = (t.to(dtype=x.dtype, device=x.device) for t in self._t)
         p = _select(x, self.dims)
-        below, above = lo - p, p - hi
-        outside = torch.linalg.vector_norm(below.clamp(min=0) + above.clamp(min=0), dim=-1)
-        inside = torch.minimum(-below, -above).amin(dim=-1)
-        return torch.where(outside > 0, -outside, inside)
+        gap = torch.maximum(lo - p, p - hi)  # per-dim signed distance to the slab, < 0 inside
+        worst = gap.amax(dim=-1)
+        outside = torch.linalg.vector_norm(gap.clamp(min=0), dim=-1)
+        return torch.where(worst > 0, -outside, -worst)
 
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.lo), np.array(self.hi)
