@@ -1,0 +1,1 @@
+"""Benchmarks: speed scripts and paper-figure reproductions (each has ``main(argv)``)."""
