@@ -265,11 +265,16 @@ class Box(Region):
 
     def _robustness(self, x: torch.Tensor) -> torch.Tensor:
         lo, hi = (t.to(dtype=x.dtype, device=x.device) for t in self._t)
-        p = _select(x, self.dims)
-        gap = torch.maximum(lo - p, p - hi)  # per-dim signed distance to the slab, < 0 inside
-        worst = gap.amax(dim=-1)
-        outside = torch.linalg.vector_norm(gap.clamp(min=0), dim=-1)
-        return torch.where(worst > 0, -outside, -worst)
+        # Per-dimension elementwise ops: reductions over a tiny last axis are slow in torch.
+        worst = sq_out = None
+        for j, d in enumerate(self.dims):
+            xd = x[..., d]
+            gap = torch.maximum(lo[j] - xd, xd - hi[j])  # signed distance to the slab, < 0 inside
+            out2 = gap.clamp(min=0).square()
+            worst = gap if worst is None else torch.maximum(worst, gap)
+            sq_out = out2 if sq_out is None else sq_out + out2
+        # inside all outside-gaps are 0 and the value is -worst; outside it is -||gap+||
+        return -(sq_out.sqrt() + worst.clamp(max=0))
 
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.lo), np.array(self.hi)

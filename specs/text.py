@@ -53,8 +53,8 @@ with a caret under that token.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Iterator, Mapping
 
 from .errors import SpecError
 from .regions import (EVERYTHING, NOTHING, Complement, Everything, Intersection, Named,
