@@ -1,0 +1,161 @@
+"""Learning one edge task, with a cache keyed by what defines the task.
+
+An edge task is defined by its start states, its target region, its safety region, the
+horizon, the learner (class and configuration) and the run seed. Two edges with the same
+definition — in two passes of the search, in two refinement candidates, or before and after
+a crash — are learned once. The disk copy of the cache is the search's checkpoint: every
+learned edge is written (policy ``state_dict`` + JSON metadata, atomically) as soon as it is
+learned, and a resumed run finds it there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.envs import EnvBase
+
+from autospec.envs.edge_task import make_edge_env
+from autospec.envs.samplers import StartSampler
+from autospec.io import atomic_torch_save, atomic_write_json, read_json
+from autospec.specs import Region
+from autospec.trainers.evaluate import EvalResult, evaluate
+from autospec.trainers.protocol import EdgeLearner, env_dims
+from autospec.world import World, sampler_fingerprint
+
+__all__ = ["EdgeTask", "EdgeOutcome", "EdgeCache", "learner_fingerprint"]
+
+
+def learner_fingerprint(learner: EdgeLearner) -> str:
+    """Class name and configuration of a learner (part of an edge task's identity)."""
+    cfg = getattr(learner, "config", None)
+    cfg_d = cfg.to_dict() if hasattr(cfg, "to_dict") else repr(cfg)
+    return json.dumps({"learner": type(learner).__name__, "config": cfg_d}, sort_keys=True,
+                      default=str)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeTask:
+    """What defines the task of one abstract edge."""
+
+    start: StartSampler
+    target: Region
+    safety: Region
+    horizon: int
+
+    def key(self, learner: EdgeLearner, seed: int) -> str:
+        h = hashlib.sha256()
+        for part in (sampler_fingerprint(self.start),
+                     json.dumps(self.target.to_dict(), sort_keys=True),
+                     json.dumps(self.safety.to_dict(), sort_keys=True),
+                     str(self.horizon), learner_fingerprint(learner), str(seed)):
+            h.update(part.encode())
+            h.update(b"|")
+        return h.hexdigest()[:20]
+
+    def env_factory(self, world: World) -> Callable[[int], EnvBase]:
+        """``make_env(n)`` for learners and evaluation."""
+        def make_env(n: int) -> EnvBase:
+            return make_edge_env(world.make_base_env(n), self.target, self.safety, self.start,
+                                 self.horizon)
+        return make_env
+
+
+@dataclass
+class EdgeOutcome:
+    """A learned (or reloaded) edge policy and its evaluation."""
+
+    key: str
+    policy: TensorDictModule
+    evaluation: EvalResult
+    train_steps: int
+    train_wall_s: float
+    curve: list[dict[str, Any]]
+    eval_steps: int
+    """env steps spent by the evaluation that produced ``evaluation`` in THIS process"""
+    reloaded: bool = False
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def p(self) -> float:
+        return self.evaluation.p
+
+
+class EdgeCache:
+    """Learns edge tasks on demand; remembers them in memory and (optionally) on disk."""
+
+    def __init__(self, world: World, learner: EdgeLearner, *, seed: int, budget: int,
+                 eval_episodes: int, directory: Path | None = None,
+                 on_learned: Callable[[EdgeOutcome], None] | None = None) -> None:
+        self.world, self.learner, self.seed = world, learner, seed
+        self.budget, self.eval_episodes = budget, eval_episodes
+        self.directory = directory
+        self.on_learned = on_learned
+        self._memory: dict[str, EdgeOutcome] = {}
+        self.env_steps = 0
+        """every env step simulated by this cache (training and evaluation)"""
+
+    def _generator(self, key: str, purpose: str) -> torch.Generator:
+        digest = hashlib.sha256(f"{key}:{purpose}".encode()).hexdigest()
+        return torch.Generator().manual_seed(int(digest[:15], 16))
+
+    def _paths(self, key: str) -> tuple[Path, Path]:
+        assert self.directory is not None
+        d = self.directory / key
+        return d / "policy.pt", d / "meta.json"
+
+    def get(self, task: EdgeTask) -> EdgeOutcome:
+        """The outcome of ``task``: from memory, from disk (re-evaluated), or learned now."""
+        key = task.key(self.learner, self.seed)
+        if key in self._memory:
+            return self._memory[key]
+        make_env = task.env_factory(self.world)
+        outcome = self._load(key, make_env) if self.directory is not None else None
+        if outcome is None:
+            t0 = time.perf_counter()
+            result = self.learner.train(make_env, self.budget, self._generator(key, "train"))
+            wall = time.perf_counter() - t0
+            ev = evaluate(result.policy, make_env, self.eval_episodes,
+                          generator=self._generator(key, "eval"))
+            outcome = EdgeOutcome(key, result.policy, ev, result.env_steps, wall,
+                                  [c.to_dict() for c in result.curve], ev.env_steps,
+                                  info=dict(result.info))
+            self.env_steps += result.env_steps + ev.env_steps
+            self._save(outcome, make_env)
+        else:
+            self.env_steps += outcome.eval_steps
+        self._memory[key] = outcome
+        if self.on_learned is not None:
+            self.on_learned(outcome)
+        return outcome
+
+    def _save(self, outcome: EdgeOutcome, make_env: Callable[[int], EnvBase]) -> None:
+        if self.directory is None:
+            return
+        policy_path, meta_path = self._paths(outcome.key)
+        probe = make_env(1)
+        obs_dim, action_dim = env_dims(probe)
+        probe.close()
+        atomic_torch_save(policy_path, outcome.policy.state_dict())
+        atomic_write_json(meta_path, {  # written last: its presence marks a complete entry
+            "key": outcome.key, "obs_dim": obs_dim, "action_dim": action_dim,
+            "train_steps": outcome.train_steps, "train_wall_s": outcome.train_wall_s,
+            "curve": outcome.curve, "evaluation": outcome.evaluation.summary(),
+            "info": outcome.info})
+
+    def _load(self, key: str, make_env: Callable[[int], EnvBase]) -> EdgeOutcome | None:
+        policy_path, meta_path = self._paths(key)
+        if not (meta_path.exists() and policy_path.exists()):
+            return None
+        meta = read_json(meta_path)
+        policy = self.learner.build_policy(meta["obs_dim"], meta["action_dim"])
+        policy.load_state_dict(torch.load(policy_path, weights_only=True))
+        ev = evaluate(policy, make_env, self.eval_episodes, generator=self._generator(key, "eval"))
+        return EdgeOutcome(key, policy, ev, meta["train_steps"], meta["train_wall_s"],
+                           meta["curve"], ev.env_steps, reloaded=True, info=meta.get("info", {}))

@@ -1,0 +1,285 @@
+"""Scenario files: one TOML file describes one experiment.
+
+.. code-block:: toml
+
+    name = "past_refine"                  # default: the file name
+    description = "achieve MID; achieve GOAL where only part of MID reaches GOAL"
+
+    [env]
+    kind = "rooms"                        # rooms | gridworld100 | point3d | panda
+    layout = "nine_rooms"                 # rooms: a built-in layout ...
+    # ... or a custom one: rows, cols, door_width, blocked = [[[r, c], [r, c]], ...],
+    #     doors = [{ rooms = [[r, c], [r, c]], width = 1.0, offset = 0.0 }, ...]
+    start = "START"                       # the region where episodes begin
+    edge_horizon = 20                     # steps per edge
+    task_horizon = 150                    # steps for the whole task
+
+    [regions]                             # NAME = one of:
+    START = { centre = [0, 0] }           #   DiRL's 2x2 centre square of room (r, c)
+    MID   = { rooms = [[2, 0], [2, 1]] }  #   the box covering a block of rooms
+    GOAL  = { box = [[23, 23], [25, 25]] }#   a box [lo, hi]
+    LAVA  = { ball = [[13, 4], 1.5] }     #   a ball [centre, radius]
+    SAFE  = { expr = "!LAVA" }            #   a predicate over regions defined above
+                                          #   (also: room = [r, c], polytope = {A, b}; dims = [..])
+    [spec]
+    formula = "achieve MID; achieve GOAL ensuring !LAVA"
+
+    [search]                              # autospec.search.SearchConfig fields
+    [train]                               # autospec.trainers.config.PPOConfig (preset = "fast")
+
+Every error names the file, the key and the problem (``SpecError``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from autospec.search import SearchConfig
+from autospec.specs import Ball, Box, Named, Polytope, Region, SpecError, parse, parse_predicate
+from autospec.specs.graph import AbstractGraph, compile_graph
+from autospec.specs.spec import Spec
+from autospec.trainers.config import ConfigError, PPOConfig
+from autospec.world import World
+
+__all__ = ["Scenario", "load_scenario", "parse_scenario", "DEFAULT_SCENARIO", "scenario_dir",
+           "find_scenario"]
+
+ENV_KINDS = ("rooms", "gridworld100", "point3d", "panda")
+
+DEFAULT_SCENARIO = """\
+# The embedded default scenario (``autospec demo``): DiRL's 9 rooms, where the goal room is
+# reached through one of two corridors; small budgets so that it runs in about a minute.
+name = "demo_nine_rooms"
+description = "(achieve R20 ensuring !R10) or achieve R02, then achieve R22 (DiRL 9-rooms spec 5)"
+
+[env]
+kind = "rooms"
+layout = "nine_rooms"
+start = "R00"
+edge_horizon = 20
+task_horizon = 150
+
+[regions]
+R00 = { centre = [0, 0] }
+R10 = { centre = [1, 0] }
+R20 = { centre = [2, 0] }
+R02 = { centre = [0, 2] }
+R22 = { centre = [2, 2] }
+
+[spec]
+formula = "((achieve R20 ensuring !R10) or achieve R02); achieve R22"
+
+[search]
+edge_budget = 150000
+eval_episodes = 500
+final_episodes = 500
+
+[train]
+preset = "fast"
+early_stop_success = 0.95
+"""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed scenario: everything needed to build a world and run the search."""
+
+    name: str
+    description: str
+    source: str
+    env: dict[str, Any]
+    regions: dict[str, Named]
+    spec: Spec
+    formula: str
+    search: SearchConfig
+    train: PPOConfig
+    raw: dict[str, Any] = field(repr=False, default_factory=dict)
+
+    @property
+    def graph(self) -> AbstractGraph:
+        return compile_graph(self.spec)
+
+    def world(self, seed: int = 0) -> World:
+        """Build the world (the seed matters for generated worlds such as gridworld100)."""
+        from autospec.worlds import build_world
+
+        return build_world(self, seed)
+
+
+def _err(source: str, key: str, msg: str) -> SpecError:
+    return SpecError(f"{key}: {msg}", source=source)
+
+
+def _table(d: Mapping[str, Any], key: str, source: str, required: bool = True) -> dict[str, Any]:
+    if key not in d:
+        if required:
+            raise _err(source, f"[{key}]", "missing table")
+        return {}
+    v = d[key]
+    if not isinstance(v, dict):
+        raise _err(source, f"[{key}]", f"expected a table, got {type(v).__name__}")
+    return v
+
+
+def _floats(v: Any, source: str, key: str, n: int | None = None) -> list[float]:
+    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                          for x in v):
+        raise _err(source, key, f"expected a list of numbers, got {v!r}")
+    if n is not None and len(v) != n:
+        raise _err(source, key, f"expected {n} numbers, got {len(v)}")
+    return [float(x) for x in v]
+
+
+def _room(v: Any, source: str, key: str) -> tuple[int, int]:
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) for x in v)):
+        raise _err(source, key, f"expected a room index [row, col], got {v!r}")
+    return int(v[0]), int(v[1])
+
+
+def _region(name: str, d: Any, known: dict[str, Named], layout: Any, source: str) -> Region:
+    key = f"[regions].{name}"
+    if not isinstance(d, dict):
+        raise _err(source, key, "expected an inline table such as { box = [[0, 0], [1, 1]] }")
+    kinds = [k for k in ("box", "ball", "room", "centre", "rooms", "expr", "polytope") if k in d]
+    extra = sorted(set(d) - {"box", "ball", "room", "centre", "rooms", "expr", "polytope", "dims"})
+    if extra:
+        raise _err(source, key, f"unknown key(s) {extra}")
+    if len(kinds) != 1:
+        raise _err(source, key, "give exactly one of box, ball, room, centre, rooms, expr, "
+                                f"polytope (got {kinds or 'none'})")
+    kind = kinds[0]
+    dims = d.get("dims")
+    if dims is not None and not (isinstance(dims, list) and all(isinstance(x, int) for x in dims)):
+        raise _err(source, f"{key}.dims", f"expected a list of ints, got {dims!r}")
+    try:
+        if kind == "box":
+            v = d["box"]
+            if not (isinstance(v, list) and len(v) == 2):
+                raise _err(source, f"{key}.box", "expected [[lo...], [hi...]]")
+            lo = _floats(v[0], source, f"{key}.box[0]")
+            return Box(lo, _floats(v[1], source, f"{key}.box[1]", len(lo)),
+                       None if dims is None else tuple(dims))
+        if kind == "ball":
+            v = d["ball"]
+            if not (isinstance(v, list) and len(v) == 2):
+                raise _err(source, f"{key}.ball", "expected [[centre...], radius]")
+            return Ball(_floats(v[0], source, f"{key}.ball[0]"), float(v[1]),
+                        None if dims is None else tuple(dims))
+        if kind == "polytope":
+            v = d["polytope"]
+            if not isinstance(v, dict) or set(v) != {"A", "b"}:
+                raise _err(source, f"{key}.polytope", "expected { A = [[...], ...], b = [...] }")
+            return Polytope(tuple(tuple(_floats(r, source, f"{key}.polytope.A")) for r in v["A"]),
+                            tuple(_floats(v["b"], source, f"{key}.polytope.b")),
+                            None if dims is None else tuple(dims))
+        if kind == "expr":
+            if not isinstance(d["expr"], str):
+                raise _err(source, f"{key}.expr", "expected a string such as \"A & !B\"")
+            return parse_predicate(d["expr"], known, source=f"{source}: {key}.expr")
+        if layout is None:
+            raise _err(source, f"{key}.{kind}", "room-based regions need a rooms layout")
+        if kind == "room":
+            return layout.room_box(*_room(d["room"], source, f"{key}.room"))
+        if kind == "centre":
+            return layout.room_centre(*_room(d["centre"], source, f"{key}.centre"))
+        v = d["rooms"]
+        if not (isinstance(v, list) and len(v) == 2):
+            raise _err(source, f"{key}.rooms", "expected [[r0, c0], [r1, c1]]")
+        (r0, c0), (r1, c1) = (_room(x, source, f"{key}.rooms") for x in v)
+        a, b = layout.room_box(min(r0, r1), min(c0, c1)), layout.room_box(max(r0, r1),
+                                                                           max(c0, c1))
+        return Box(a.lo, b.hi)
+    except SpecError as e:
+        if e.source is not None:
+            raise
+        raise _err(source, key, e.message) from None
+
+
+def parse_scenario(text: str, source: str = "<scenario>", *,
+                   default_name: str = "scenario") -> Scenario:
+    """Parse scenario TOML text (errors name ``source``, the key and the problem)."""
+    from autospec.worlds import base_regions, layout_for
+
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"invalid TOML: {e}", source=source) from None
+    allowed = {"name", "description", "env", "regions", "spec", "search", "train"}
+    extra = sorted(set(raw) - allowed)
+    if extra:
+        raise _err(source, "(top level)", f"unknown key(s) {extra}; known: {sorted(allowed)}")
+    env = _table(raw, "env", source)
+    kind = env.get("kind")
+    if kind not in ENV_KINDS:
+        raise _err(source, "[env].kind", f"expected one of {list(ENV_KINDS)}, got {kind!r}")
+    layout = layout_for(env, source)
+    regions: dict[str, Named] = dict(base_regions(env, source))
+    for name, d in _table(raw, "regions", source, required=kind == "rooms").items():
+        if name in regions:
+            raise _err(source, f"[regions].{name}", "defined twice (or clashes with a region "
+                                                    "the environment provides)")
+        try:
+            regions[name] = Named(name, _region(name, d, regions, layout, source))
+        except SpecError as e:
+            if e.source is not None:
+                raise
+            raise _err(source, f"[regions].{name}", e.message) from None
+    start = env.get("start")
+    if start is not None and start not in regions:
+        raise _err(source, "[env].start", f"unknown region {start!r}; defined: {sorted(regions)}")
+    spec_t = _table(raw, "spec", source, required=kind != "gridworld100")
+    formula = spec_t.get("formula")
+    if formula is None and kind == "gridworld100":
+        from autospec.envs.gridworld100 import GRIDWORLD100_FORMULA
+
+        formula = GRIDWORLD100_FORMULA
+    if not isinstance(formula, str):
+        raise _err(source, "[spec].formula", "missing or not a string")
+    spec = parse(formula, regions, source=f"{source}: [spec].formula")
+    try:
+        search = SearchConfig.from_dict(_table(raw, "search", source, required=False),
+                                        path=f"{source}: [search]")
+    except (TypeError, ValueError) as e:
+        raise SpecError(str(e)) from None
+    try:
+        train = PPOConfig.from_dict(_table(raw, "train", source, required=False),
+                                    path=f"{source}: [train]")
+    except ConfigError as e:
+        raise SpecError(str(e)) from None
+    name = raw.get("name", default_name)
+    if not isinstance(name, str):
+        raise _err(source, "name", "expected a string")
+    return Scenario(name, str(raw.get("description", "")), source, env, regions, spec, formula,
+                    search, train, raw)
+
+
+def scenario_dir() -> Path:
+    """The folder of the shipped scenario files (``benchmarks/scenarios`` of a checkout)."""
+    return Path(__file__).resolve().parent.parent / "benchmarks" / "scenarios"
+
+
+def find_scenario(name_or_path: str) -> Path | None:
+    """A scenario file by path, or by name in :func:`scenario_dir` (None for ``default``)."""
+    if name_or_path in ("default", "demo"):
+        return None
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    candidate = scenario_dir() / f"{name_or_path}.toml"
+    if candidate.exists():
+        return candidate
+    known = sorted(x.stem for x in scenario_dir().glob("*.toml"))
+    raise SpecError(f"no scenario file {name_or_path!r} (and no shipped scenario of that name; "
+                    f"shipped: {known + ['default']})")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load a scenario by file path, shipped name, or ``default`` (the embedded one)."""
+    path = find_scenario(name_or_path)
+    if path is None:
+        return parse_scenario(DEFAULT_SCENARIO, "<default scenario>",
+                              default_name="demo_nine_rooms")
+    return parse_scenario(path.read_text(), str(path), default_name=path.stem)

@@ -1,0 +1,301 @@
+"""DiRL's Dijkstra search over the abstract graph, with AutoSpec's refinement loop.
+
+Popping vertex ``u`` (most probable first, cost ``-log p``), every edge ``u -> v`` to an
+unexplored ``v`` is learned from the arrival states of the best path into ``u`` (for the
+source: the world's start distribution) and evaluated; ``v`` gets the successful arrival
+states. Edges with no success are recorded as bad, with the reason. The search stops at the
+first final vertex popped.
+
+With refinement on, an edge whose success probability is below ``threshold`` is handed to
+the operators (SeqRefine, AddRefine, PastRefine, OrRefine, in that order). Each candidate's
+changed edges are learned and the product of the probabilities along the candidate's local
+path is its score; the first candidate whose score reaches the threshold is accepted (else
+the best one that beats the unrefined edge, else none — and the record says so). After an
+accepted refinement the search starts again on the refined graph; the edge cache makes every
+unchanged edge free. ``refine=False`` is exactly DiRL.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask
+from autospec.envs.samplers import StartSampler, StateSetSampler
+from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
+from autospec.trainers.protocol import EdgeLearner
+from autospec.world import World
+
+__all__ = ["SearchConfig", "EdgeRecord", "RefinementAttempt", "PassResult", "Search"]
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Search settings (the scenario file's ``[search]`` table)."""
+
+    edge_budget: int = 200_000
+    """env frames a learner may spend on one edge"""
+    eval_episodes: int = 500
+    """evaluation episodes per edge (one batched rollout)"""
+    final_episodes: int = 500
+    """episodes for the end-to-end evaluation of the composed policy"""
+    threshold: float = 0.9
+    """an edge below this success probability is refined (when ``refine``)"""
+    refine: bool = True
+    """AutoSpec (True) or plain DiRL (False)"""
+    max_refinements: int = 6
+    """accepted refinements per run, at most"""
+    avoid_k: int = 2
+    """AvoidRefine: how many last states of each violating rollout form the avoid hull"""
+
+    @staticmethod
+    def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
+        known = set(SearchConfig.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{path}: unknown key(s) {unknown}; known: {sorted(known)}")
+        return SearchConfig(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass
+class EdgeRecord:
+    """One learned edge, as reported in result.json."""
+
+    source: str
+    target: str
+    success_probability: float
+    success_ci95: tuple[float, float]
+    env_steps: int
+    train_steps: int
+    wall_time_s: float
+    status: str
+    """"learned" or "bad" (no successful evaluation episode)"""
+    reason: str = ""
+    key: str = ""
+    curve: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "target": self.target,
+                "success_probability": self.success_probability,
+                "success_ci95": list(self.success_ci95), "env_steps": self.env_steps,
+                "train_steps": self.train_steps, "wall_time_s": self.wall_time_s,
+                "status": self.status, "reason": self.reason, "key": self.key}
+
+
+@dataclass
+class RefinementAttempt:
+    """One operator tried on one edge."""
+
+    operator: str
+    edge: EdgeKey
+    accepted: bool
+    score: float | None
+    baseline: float
+    record: dict[str, Any]
+    graph: AbstractGraph | None = None
+    raw: Any = None
+    """the operator's RefinementRecord (regions and containments, for the soundness check)"""
+
+    def to_dict(self) -> dict[str, Any]:
+        rec = dict(self.record)
+        return {"operator": self.operator, "edge": list(self.edge),
+                "before": rec.get("before", {}), "after": rec.get("after", {}),
+                "accepted": self.accepted, "score": self.score, "baseline": self.baseline,
+                "declined": rec.get("declined", False), "reason": rec.get("reason", ""),
+                "evidence": rec.get("evidence", {})}
+
+
+@dataclass
+class PassResult:
+    """The outcome of one Dijkstra pass over one graph."""
+
+    graph: AbstractGraph
+    path: tuple[str, ...] | None
+    outcomes: dict[EdgeKey, EdgeOutcome]
+    restart_with: AbstractGraph | None = None
+
+
+Refiner = Callable[..., Any]
+"""``candidates(graph, edge_key, rollouts, avoid_k=...) -> Iterator[RefinedGraph]``"""
+
+
+class Search:
+    """DiRL search (+ AutoSpec refinement) for one graph in one world."""
+
+    def __init__(self, graph: AbstractGraph, world: World, learner: EdgeLearner,
+                 config: SearchConfig = SearchConfig(), *, seed: int = 0,
+                 cache_dir: Path | None = None,
+                 log: Callable[[str], None] = print,
+                 on_edge: Callable[[EdgeRecord], None] | None = None) -> None:
+        graph.check_state_dim(world.state_dim)
+        self.original = graph
+        self.world, self.learner, self.config, self.seed = world, learner, config, seed
+        self.log = log
+        self.on_edge = on_edge
+        self.cache = EdgeCache(world, learner, seed=seed, budget=config.edge_budget,
+                               eval_episodes=config.eval_episodes, directory=cache_dir)
+        self.edge_records: dict[str, EdgeRecord] = {}
+        self.refinements: list[RefinementAttempt] = []
+        self._tried: set[str] = set()
+
+    # ------------------------------------------------------------------ edges
+    def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeOutcome:
+        task = EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon)
+        before = self.cache.env_steps
+        out = self.cache.get(task)
+        if out.key not in self.edge_records:
+            ev = out.evaluation
+            bad = ev.successes == 0
+            rec = EdgeRecord(edge.source, edge.target, ev.p, ev.ci,
+                             self.cache.env_steps - before, out.train_steps, out.train_wall_s,
+                             "bad" if bad else "learned",
+                             f"no success in {ev.n} evaluation episodes" if bad else "",
+                             out.key, out.curve)
+            self.edge_records[out.key] = rec
+            how = "reloaded" if out.reloaded else f"{out.train_steps} frames"
+            self.log(f"  edge {edge}: p={ev.p:.3f} [{ev.ci[0]:.2f}, {ev.ci[1]:.2f}] ({how})")
+            if self.on_edge is not None:
+                self.on_edge(rec)
+        return out
+
+    # ------------------------------------------------------------------ one pass
+    def dijkstra(self, graph: AbstractGraph) -> PassResult:
+        """One pass of DiRL's search; may stop early with a refined graph to restart on."""
+        dist: dict[str, float] = {graph.source: 0.0}
+        start: dict[str, StartSampler] = {graph.source: self.world.initial}
+        parent: dict[str, Edge] = {}
+        outcomes: dict[EdgeKey, EdgeOutcome] = {}
+        explored: set[str] = set()
+        heap: list[tuple[float, int, str]] = [(0.0, 0, graph.source)]
+        tick = 1
+        while heap:
+            d, _, u = heapq.heappop(heap)
+            if u in explored:
+                continue
+            explored.add(u)
+            if u in graph.finals:
+                path = [u]
+                while path[-1] != graph.source:
+                    path.append(parent[path[-1]].source)
+                return PassResult(graph, tuple(reversed(path)), outcomes)
+            for e in graph.out_edges(u):
+                if e.target in explored:
+                    continue
+                out = self._learn(graph, e, start[u])
+                outcomes[e.key] = out
+                if self.config.refine and out.p < self.config.threshold \
+                        and out.key not in self._tried:
+                    self._tried.add(out.key)
+                    refined = self._refine(graph, e, out, start, parent)
+                    if refined is not None:
+                        return PassResult(graph, None, outcomes, restart_with=refined)
+                if out.evaluation.successes == 0:
+                    continue
+                nd = d - math.log(out.p)
+                if nd < dist.get(e.target, math.inf):
+                    dist[e.target] = nd
+                    parent[e.target] = e
+                    start[e.target] = StateSetSampler(out.evaluation.arrival_states)
+                    heapq.heappush(heap, (nd, tick, e.target))
+                    tick += 1
+        return PassResult(graph, None, outcomes)
+
+    # ------------------------------------------------------------------ refinement
+    def _local_score(self, graph: AbstractGraph, local: list[Edge],
+                     start: dict[str, StartSampler]) -> float:
+        sampler = start[local[0].source]
+        score = 1.0
+        for e in local:
+            out = self._learn(graph, e, sampler)
+            score *= out.p
+            if out.evaluation.successes == 0:
+                return 0.0
+            sampler = StateSetSampler(out.evaluation.arrival_states)
+        return score
+
+    def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
+                start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
+        from autospec.refine import Rollouts, candidates
+
+        accepted = sum(a.accepted for a in self.refinements)
+        if accepted >= self.config.max_refinements:
+            self.log(f"  edge {edge}: p={out.p:.3f} < {self.config.threshold}, but the "
+                     f"refinement budget ({self.config.max_refinements}) is spent")
+            return None
+        self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
+        rollouts = Rollouts.from_episodes(out.evaluation.episodes)
+        best: RefinementAttempt | None = None
+        baseline = out.p
+        for cand in candidates(graph, edge.key, rollouts, avoid_k=self.config.avoid_k):
+            rec = cand.record.to_dict()
+            if cand.graph is None:
+                self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
+                                                          baseline, rec, raw=cand.record))
+                self.log(f"    {rec['operator']}: declined ({rec['reason']})")
+                continue
+            local = self._local_edges(graph, cand.graph, cand.local_path, start, parent)
+            if local is None:
+                rec["reason"] = "its local path starts at a vertex with no known start states"
+                self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
+                                                          baseline, rec, raw=cand.record))
+                continue
+            base_local = [graph.edge(*e.key) if e.key in {x.key for x in graph.edges} else e
+                          for e in local[:-len(cand.local_path)]] + [edge]
+            baseline = self._local_score(graph, base_local, start) if len(base_local) > 1 \
+                else out.p
+            score = self._local_score(cand.graph, local, start)
+            attempt = RefinementAttempt(rec["operator"], edge.key, False, score, baseline, rec,
+                                        cand.graph, cand.record)
+            self.refinements.append(attempt)
+            self.log(f"    {rec['operator']}: local success {score:.3f} (was {baseline:.3f})")
+            if score >= self.config.threshold:
+                attempt.accepted = True
+                return cand.graph
+            if score > baseline and (best is None or (best.score or 0) < score):
+                best = attempt
+        if best is not None:
+            best.accepted = True
+            best.record["reason"] = (f"no candidate reached {self.config.threshold}; kept the "
+                                     f"best ({best.score:.3f} > {best.baseline:.3f})")
+            self.log(f"    kept the best candidate: {best.operator} ({best.score:.3f})")
+            return best.graph
+        self.log(f"    no refinement of {edge} helped; the edge stays as it is")
+        return None
+
+    @staticmethod
+    def _local_edges(old: AbstractGraph, new: AbstractGraph, local_path: tuple[EdgeKey, ...],
+                     start: dict[str, StartSampler],
+                     parent: dict[str, Edge]) -> list[Edge] | None:
+        """The candidate's local path, extended backwards over vertices whose region changed
+        (their old arrival states may lie outside the new region: PastRefine)."""
+        edges = [new.edge(*k) for k in local_path]
+        names = {v.name for v in old.vertices}
+        while True:
+            u = edges[0].source
+            changed = u in names and new.vertex(u).region != old.vertex(u).region
+            if u in start and not changed:
+                return edges
+            if u not in parent:
+                return None
+            p = parent[u]
+            edges.insert(0, new.edge(p.source, p.target))
+
+    # ------------------------------------------------------------------ whole run
+    def run(self) -> PassResult:
+        """Search (and refine) until a path is found or no pass can make progress."""
+        graph = self.original
+        passes = 0
+        while True:
+            passes += 1
+            self.log(f"search pass {passes}: {len(graph.vertices)} vertices, "
+                     f"{len(graph.edges)} edges")
+            result = self.dijkstra(graph)
+            if result.restart_with is None:
+                return result
+            graph = result.restart_with
