@@ -1,0 +1,175 @@
+"""The real PandaReach-v3 (PyBullet) base env: specs, stepping, the invisible wall, placement."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from autospec.envs.panda import PandaEnv, PandaParams, make_panda_wall_env, panda_wall_task
+from autospec.envs.samplers import FixedSampler, RegionSampler
+from autospec.specs import Box, SpecError
+
+pytest.importorskip("panda_gym", reason="panda-gym is not installed (pip install -e '.[panda]')")
+
+TASK = panda_wall_task()
+WALL = TASK.regions["WALL"]
+RED = TASK.regions["RED"]
+
+
+@pytest.fixture(scope="module")
+def env() -> Iterator[PandaEnv]:
+    e = make_panda_wall_env(2, backend="pybullet", seed=0)
+    assert isinstance(e, PandaEnv)
+    yield e
+    e.close()
+
+
+@pytest.fixture(autouse=True)
+def _default_sampler(env: PandaEnv) -> None:
+    env.set_start_sampler(RegionSampler(TASK.start, 3))
+
+
+def _in_closed_wall(x: torch.Tensor) -> torch.Tensor:
+    lo, hi = torch.tensor(WALL.lo), torch.tensor(WALL.hi)
+    return ((x >= lo) & (x <= hi)).all(-1)
+
+
+class _Recorder:
+    """Wraps a sampler and keeps what it returned."""
+
+    def __init__(self, inner: RegionSampler) -> None:
+        self.inner = inner
+        self.drawn: list[torch.Tensor] = []
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        out = self.inner(n, generator)
+        self.drawn.append(out.clone())
+        return out
+
+
+def test_check_env_specs(env: PandaEnv) -> None:
+    check_env_specs(env)
+
+
+def test_reset_and_step_move_the_end_effector(env: PandaEnv) -> None:
+    td = env.reset()
+    assert td["state"].shape == (2, 3) and td["state"].dtype == torch.float32
+    assert td["observation"].shape == (2, 6)
+    assert torch.equal(td["observation"][:, :3], td["state"])
+    start = td["state"].clone()
+    for _ in range(4):
+        td["action"] = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        td = env.step(td)["next"]
+    moved = td["state"] - start
+    assert moved[0, 0] > 0.05 and abs(float(moved[0, 1])) < 0.01  # +x for row 0
+    assert moved[1, 2] < -0.05 and abs(float(moved[1, 0])) < 0.01  # -z for row 1
+    assert td["observation"][:, 3:].abs().max() > 0.01  # the velocity is observed
+    assert (td["reward"] == 0).all() and not td["done"].any()
+
+
+def _drive(env: PandaEnv, waypoints: list[tuple[float, float, float]],
+           steps_each: int = 10) -> tuple[torch.Tensor, int]:
+    """Proportional controller through waypoints: visited states ``[N, T, 3]``, refusals."""
+    td = env.reset()
+    states, refusals = [td["state"]], 0
+    for wp in waypoints:
+        target = torch.tensor(wp)
+        for _ in range(steps_each):
+            td["action"] = ((target - td["state"]) / 0.05).clamp(-1, 1)
+            td = env.step(td)["next"]
+            states.append(td["state"])
+            refusals += int(env.last_refused.sum())
+    return torch.stack(states, 1), refusals
+
+
+def test_the_wall_is_respected_and_passable_underneath(env: PandaEnv) -> None:
+    # push straight at the wall, go under it, rise behind it, push back at it from behind
+    route = [(0.04, 0.12, 0.2), (0.04, 0.0, 0.05), (0.04, 0.11, 0.05), (0.04, 0.11, 0.2),
+             (0.04, -0.05, 0.2)]
+    states, refusals = _drive(env, route)
+    assert refusals >= 4  # the wall did refuse steps (in front and behind it)
+    assert not _in_closed_wall(states).any()
+    assert (WALL.robustness(states) < -5e-4).all()  # the 1 mm margin holds: !WALL is robust
+    assert RED.contains(states).any(-1).all()  # it reached RED, behind the wall, from below
+    straight = states[:, :11]  # the first leg: straight at the wall, never past it
+    assert (straight[..., 1] < WALL.lo[1]).all()
+
+
+def test_start_placement_is_within_tolerance(env: PandaEnv) -> None:
+    free = RegionSampler(TASK.workspace - WALL, 3)
+    rec = _Recorder(free)
+    env.set_start_sampler(rec)
+    for _ in range(4):
+        reached = env.reset()["state"]
+        sampled = rec.drawn[-1]
+        err = (reached - sampled).norm(dim=-1)
+        assert (err < 1e-3).all(), err  # PandaParams.ik_tolerance (typically < 1e-5)
+        assert (env.last_placement_error < 1e-3).all()
+
+
+def test_partial_reset_places_only_masked_rows(env: PandaEnv) -> None:
+    td = env.reset()
+    td["action"] = torch.tensor([[0.5, -0.5, 0.0], [-0.5, 0.5, -0.5]])
+    td = env.step(td)["next"]
+    before = td["state"].clone()
+    target = torch.tensor([-0.1, -0.1, 0.1])
+    env.set_start_sampler(FixedSampler(target))
+    td["_reset"] = torch.tensor([[False], [True]])
+    after = env.reset(td)
+    assert torch.allclose(after["state"][0], before[0], atol=1e-6)
+    assert (after["state"][1] - target).norm() < 1e-3
+
+
+def test_same_seed_same_trajectory(env: PandaEnv) -> None:
+    def run() -> torch.Tensor:
+        env.set_seed(3)
+        td = env.reset()
+        g = torch.Generator().manual_seed(0)
+        states = [td["state"]]
+        for _ in range(8):
+            td["action"] = torch.rand(2, 3, generator=g) * 2 - 1
+            td = env.step(td)["next"]
+            states.append(td["state"])
+        return torch.stack(states, 1)
+
+    a, b = run(), run()
+    assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_start_in_the_wall_is_an_error(env: PandaEnv) -> None:
+    env.set_start_sampler(FixedSampler(torch.tensor([0.0, 0.06, 0.2])))
+    with pytest.raises(SpecError, match="lies in the wall"):
+        env.reset()
+
+
+def test_unreachable_start_is_an_error() -> None:
+    far = PandaEnv(1, PandaParams(), start_sampler=FixedSampler(torch.tensor([1.5, 0.0, 0.2])))
+    try:
+        with pytest.raises(SpecError, match="cannot place the end effector"):
+            far.reset()
+    finally:
+        far.close()
+
+
+def test_a_step_cannot_jump_through_a_thin_wall() -> None:
+    """A 0.5 mm wall is thinner than one substep (up to ~5 mm): substep *segments* are checked.
+
+    (Checking only where each substep ends lets this arm through to y = 0.15.)
+    """
+    thin = Box((-0.3, 0.03, -0.1), (0.3, 0.0305, 0.45))
+    e = PandaEnv(1, PandaParams(wall=thin, wall_margin=0.0), start_sampler=FixedSampler(
+        torch.tensor([0.0, 0.0, 0.15])))
+    try:
+        td = e.reset()
+        ys = []
+        for _ in range(6):
+            td["action"] = torch.tensor([[0.0, 1.0, 0.0]])
+            td = e.step(td)["next"]
+            ys.append(float(td["state"][0, 1]))
+            assert not bool(e.last_refused[0]) or ys[-1] < 0.03
+        assert max(ys) < 0.03 and max(ys) > 0.0  # moved towards the wall, never past it
+    finally:
+        e.close()
