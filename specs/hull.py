@@ -77,7 +77,7 @@ def convex_hull(points: torch.Tensor | np.ndarray | Sequence[Sequence[float]],
     centred = pts - centre
     scale = max(1.0, float(np.abs(pts).max()))
     if n > 1:
-        _, s, vt = np.linalg.svd(centred, full_matrices=True)
+        _, s, vt = np.linalg.svd(centred, full_matrices=n < k)
         rank = int(np.sum(s > rel_tol * scale))
     else:
         vt, rank = np.eye(k), 0

@@ -1,0 +1,32 @@
+"""Automatic specification refinement: operators, provenance records and soundness checks.
+
+Pure functions, no training: an operator takes an abstract graph, one of its edges and the
+edge policy's evaluation :class:`Rollouts`, and returns a :class:`RefinedGraph` (new graph,
+:class:`RefinementRecord`, edges to retrain, the local path replacing the edge)::
+
+    from autospec.refine import Rollouts, candidates, check_records
+
+    rollouts = Rollouts.from_episodes(eval_result.episodes)
+    for cand in candidates(graph, ("MG", "MG1"), rollouts):
+        if cand.graph is None:
+            print(cand.operator, "declined:", cand.record.reason)
+            continue
+        ...  # retrain cand.retrain, compare prod(p of cand.local_path) with the threshold
+    assert check_records([cand.record]).ok
+"""
+
+from .operators import (OPERATOR_ORDER, OPERATORS, RefineOptions, add_refine, avoid_refine,
+                        candidates, or_refine, past_refine, reach_refine, seq_refine)
+from .records import Containment, RefinedGraph, RefinementRecord
+from .rollouts import RolloutError, Rollouts
+from .soundness import (ContainmentVerdict, SoundnessReport, TrajectoryCheck, check_containment,
+                        check_records, trajectory_soundness)
+from .svm import DEFAULT_SOLVERS, Hyperplane, SVMError, fit_linear_svm
+
+__all__ = [
+    "Rollouts", "RolloutError", "Containment", "RefinementRecord", "RefinedGraph",
+    "RefineOptions", "reach_refine", "avoid_refine", "seq_refine", "add_refine", "past_refine",
+    "or_refine", "candidates", "OPERATOR_ORDER", "OPERATORS", "ContainmentVerdict",
+    "check_containment", "SoundnessReport", "check_records", "TrajectoryCheck",
+    "trajectory_soundness", "Hyperplane", "SVMError", "fit_linear_svm", "DEFAULT_SOLVERS",
+]

@@ -1,0 +1,303 @@
+"""Soundness: containment checks, record checks, and Theorem 1 on random graphs."""
+
+import json
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autospec.refine import (OPERATORS, Containment, RefinementRecord, Rollouts,
+                             check_containment, check_records, trajectory_soundness)
+from autospec.specs import (EVERYTHING, NOTHING, Ball, Box, Halfspace, Intersection,
+                            convex_hull)
+from autospec.specs.graph import AbstractGraph, compile_graph
+from autospec.specs.semantics import graph_satisfies, spec_satisfies
+from autospec.specs.spec import Choose, Ensuring, Seq
+
+from spec_strategies import SIZE, boxes, named_pool, specs_over
+
+UNIT = Box([0, 0], [1, 1])
+
+
+def holds_on(inner, outer, x):
+    """Brute-force check on points ``x``: nothing in inner and outside outer."""
+    return not bool((inner.contains(x) & ~outer.contains(x)).any())
+
+
+# ---------------------------------------------------------------------- structural
+@pytest.mark.parametrize("inner, outer", [
+    (UNIT, UNIT),
+    (UNIT & Ball([0, 0], 1.0), UNIT),
+    (UNIT.named("U") & Ball([0, 0], 1.0), UNIT),  # Named is transparent
+    (UNIT & Ball([0, 0], 1.0) & ~Box([0, 0], [0.1, 0.1]), UNIT & Ball([0, 0], 1.0)),
+    (Ball([5, 5], 1.0), EVERYTHING),
+    (NOTHING, Ball([5, 5], 1.0)),
+    (UNIT & Ball([0, 0], 1.0), UNIT | Box([3, 3], [4, 4])),
+    (Ball([0, 0], 1) | (UNIT & Ball([2, 2], 1)), Ball([0, 0], 1) | UNIT),
+])
+def test_structural_containment(inner, outer):
+    v = check_containment(inner, outer)
+    assert v.holds and v.method == "structural", v
+
+
+# ---------------------------------------------------------------------- linear programs
+def test_lp_box_in_box_and_counterexample():
+    v = check_containment(Box([0.2, 0.2], [0.8, 0.8]), UNIT)
+    assert v.holds and v.method == "lp"
+    v = check_containment(Box([0.2, 0.2], [1.3, 0.8]), UNIT)
+    assert not v.holds and v.method == "lp"
+    x = torch.tensor([v.counterexample], dtype=torch.float64)
+    assert not UNIT.contains(x).any() and v.counterexample[0] == pytest.approx(1.3)
+
+
+def test_lp_hull_and_halfspaces():
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(50, 2, generator=g, dtype=torch.float64) * 0.5 + 0.25
+    hull = convex_hull(pts, margin=1e-3)
+    assert check_containment(hull, UNIT).method == "lp"
+    assert check_containment(hull, UNIT).holds
+    assert check_containment(hull, Halfspace([1.0, 1.0], 1.6)).holds
+    assert not check_containment(hull, Halfspace([1.0, 1.0], 1.0)).holds
+    # an intersection (polytope & box) inside an intersection (box & half-space)
+    inner = Intersection.of(hull, Box([0, 0], [0.5, 2.0]))
+    v = check_containment(inner, Intersection.of(Box([0, 0], [0.6, 1]), Halfspace([0, 1], 0.9)))
+    assert v.holds and v.method == "lp"
+
+
+def test_lp_unbounded_and_empty_inner():
+    v = check_containment(Halfspace([1.0, 0.0], 0.5), UNIT)
+    assert not v.holds and "unbounded" in v.detail
+    empty = Intersection.of(Box([0, 0], [1, 1]), Box([2, 2], [3, 3]))
+    v = check_containment(empty, Box([10, 10], [11, 11]))
+    assert v.holds and v.method == "lp" and "empty" in v.detail
+    flat = Box([0, 0], [0, 1])  # zero width: the open set is empty
+    assert check_containment(flat, Box([5, 5], [6, 6])).holds
+
+
+def test_lp_respects_dims():
+    # a box over dim 1 only is unbounded in dim 0
+    assert not check_containment(Box([0], [1], [1]), UNIT).holds
+    assert check_containment(Box([0.2, 0.2], [0.8, 0.8], [0, 2]), Box([0], [1], [2])).holds
+
+
+@given(boxes(), boxes())
+def test_lp_agrees_with_exact_box_containment(inner, outer):
+    v = check_containment(inner, outer)
+    # how far inner sticks out of outer (<= 0: contained); the LP has a 1e-9 relative tolerance
+    out = max(max(lo_o - lo_i, hi_i - hi_o) for lo_i, hi_i, lo_o, hi_o in
+              zip(inner.lo, inner.hi, outer.lo, outer.hi))
+    if out <= 0:
+        assert v.holds
+    elif out > 1e-8:
+        assert not v.holds
+    if not v.holds:
+        x = torch.tensor([v.counterexample], dtype=torch.float64)
+        assert not outer.contains(x).any()
+
+
+# ---------------------------------------------------------------------- sampling
+def test_sampling_fallback():
+    v = check_containment(Ball([0.5, 0.5], 0.4), UNIT, samples=5000)
+    assert v.holds and v.method == "sampling" and v.samples > 0
+    v = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
+    assert not v.holds and v.method == "sampling"
+    x = torch.tensor([v.counterexample], dtype=torch.float64)
+    assert UNIT.contains(x).all() and not Ball([0.5, 0.5], 0.6).contains(x).any()
+    # unbounded inner: the box is closed with outer's bounding box
+    v = check_containment(~Ball([0, 0], 1.0), Box([-5, -5], [5, 5]), samples=5000)
+    assert not v.holds
+    # deterministic by default, and the generator is used
+    a1 = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
+    a2 = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
+    assert a1.counterexample == a2.counterexample
+    b = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000,
+                          generator=torch.Generator().manual_seed(1))
+    assert not b.holds
+
+
+def test_mixed_outer_intersection_uses_the_weakest_method():
+    v = check_containment(Box([0.3, 0.3], [0.6, 0.6]), UNIT & Ball([0.5, 0.5], 0.3),
+                          samples=4000)
+    assert v.holds and v.method == "sampling"
+    assert "each part of outer" in v.detail
+
+
+@given(boxes(), st.integers(0, 1000))
+def test_verdicts_never_contradict_brute_force(inner, seed):
+    g = torch.Generator().manual_seed(seed)
+    outer = Ball([2.0, 2.0], 2.5)
+    x = torch.rand(4000, 2, generator=g, dtype=torch.float64) * 10 - 2
+    v = check_containment(inner, outer, samples=4000, generator=g)
+    if v.holds:
+        # sampling may miss a thin sliver, but an obvious counter-example must not slip by
+        bad = inner.contains(x) & ~outer.contains(x)
+        assert bad.float().mean() < 0.01
+    else:
+        c = torch.tensor([v.counterexample], dtype=torch.float64)
+        assert inner.contains(c).all() and not outer.contains(c).any()
+
+
+def test_check_containment_type_error():
+    with pytest.raises(TypeError):
+        check_containment(UNIT, "box")
+
+
+# ---------------------------------------------------------------------- records
+def test_check_records_reports_failures_and_declines():
+    good = RefinementRecord("reach", ("a", "b"), containments=(
+        Containment(UNIT & Ball([0, 0], 1), UNIT, "new target ⊆ old target"),))
+    bad = RefinementRecord("reach", ("a", "b"), containments=(
+        Containment(Box([0, 0], [2, 2]), UNIT, "new target ⊆ old target"),))
+    declined = RefinementRecord("past", ("a", "b"), declined=True, reason="one class")
+    empty = RefinementRecord("or", ("a", "b"))
+    rep = check_records([good, declined])
+    assert rep.ok and rep.records == 2 and rep.declined == 1 and len(rep.checks) == 1
+    rep = check_records([good, bad, declined, empty])
+    assert not rep.ok and len(rep.failures) == 2
+    d = rep.to_dict()
+    json.dumps(d)
+    assert d["methods"] == {"structural": 2, "lp": 1}
+    assert any("lists no containment" in c["why"] for c in rep.failures)
+    with pytest.raises(TypeError, match="RefinementRecord"):
+        check_records(["not a record"])
+
+
+def test_check_records_accepts_refined_graphs():
+    from autospec.specs.spec import ev, seq
+    A, B = Box([0, 0], [1, 1]).named("A"), Box([2, 0], [3, 1]).named("B")
+    g = compile_graph(seq(ev(A), ev(B)))
+    states = torch.tensor([[[0.5, 0.5], [2.5, 0.5]], [[0.5, 0.5], [2.2, 0.8]]],
+                          dtype=torch.float64)
+    res = OPERATORS["reach"](g, ("A", "B"), Rollouts.synthetic(states, [True, True]))
+    rep = check_records([res])
+    assert rep.ok and rep.records == 1 and len(rep.checks) == 1
+
+
+def test_trajectory_soundness_counts_violations():
+    A, B = Box([0, 0], [1, 1]).named("A"), Box([2, 0], [3, 1]).named("B")
+    from autospec.specs.spec import ev, seq
+    g = compile_graph(seq(ev(A), ev(B)))
+    wrong = g.with_vertex_region("B", Box([5, 5], [6, 6]))  # NOT a refinement
+    t = torch.tensor([[[0.5, 0.5], [5.5, 5.5]], [[0.5, 0.5], [2.5, 0.5]]])
+    check = trajectory_soundness(g, wrong, t)
+    assert check.violations == 1 and check.violating == (0,) and not check.ok
+    assert trajectory_soundness(g, g, t).ok
+    json.dumps(check.to_dict())
+
+
+# ---------------------------------------------------------------------- Theorem 1
+def _start_states(region, n, g):
+    """``n`` states in ``region`` where a cheap rejection sample finds some, else anywhere."""
+    pool = torch.rand(4 * n, 2, generator=g, dtype=torch.float64) * (SIZE + 1) - 0.5
+    inside = pool[region.contains(pool)]
+    if inside.shape[0] == 0:
+        return pool[:n]
+    return inside[torch.randint(inside.shape[0], (n,), generator=g)]
+
+
+def edge_rollouts(graph: AbstractGraph, key, n: int, T: int, g: torch.Generator) -> Rollouts:
+    """Random-walk episodes of one edge task, ending like the env: at the first state in the
+    target (success unless unsafe) or the first unsafe state (violation), else at ``T``."""
+    e = graph.edge(*key)
+    target = graph.vertex(e.target).region
+    starts = _start_states(graph.vertex(e.source).region, n, g)
+    drift = (torch.rand(n, 1, 2, generator=g, dtype=torch.float64) - 0.5) * 1.5
+    steps = (torch.rand(n, T, 2, generator=g, dtype=torch.float64) - 0.5) + drift
+    states = torch.cat([starts[:, None], starts[:, None] + steps.cumsum(1)], dim=1)
+    states = states.clamp(-0.5, SIZE + 0.5)
+    reached, unsafe = target.contains(states), ~e.safety.contains(states)
+    end_event = reached | unsafe
+    t = torch.arange(T + 1)
+    first = torch.where(end_event.any(1), torch.where(end_event, t, T + 1).amin(1),
+                        torch.full((n,), T))
+    idx = torch.arange(n)
+    violated = unsafe[idx, first.clamp(max=T)] & end_event.any(1)
+    success = reached[idx, first.clamp(max=T)] & ~violated & end_event.any(1)
+    return Rollouts.synthetic(states, success, lengths=first.clamp(max=T), violated=violated)
+
+
+@st.composite
+def refinement_cases(draw):
+    pool = named_pool(draw)
+    spec = draw(specs_over(pool, max_leaves=4))
+    if draw(st.booleans()):  # (x or y); z: targets with several parents, for OrRefine
+        spec = Seq(Choose(spec, draw(specs_over(pool, max_leaves=2))),
+                   draw(specs_over(pool, max_leaves=2)))
+    if draw(st.booleans()):  # a safety constraint that rollouts can violate, for AvoidRefine
+        spec = Ensuring(spec, ~draw(st.sampled_from(pool)))
+    graph = compile_graph(spec)
+    keys = [e.key for e in graph.edges]
+    shared = [k for k in keys if len(graph.in_edges(k[1])) > 1]
+    key = draw(st.sampled_from(shared if shared and draw(st.booleans()) else keys))
+    seed = draw(st.integers(0, 2**31 - 1))
+    return spec, graph, key, seed
+
+
+@settings(max_examples=40, deadline=None)
+@given(refinement_cases())
+def test_theorem1_every_operator_refines(case):
+    spec, graph, key, seed = case
+    g = torch.Generator().manual_seed(seed)
+    rollouts = edge_rollouts(graph, key, n=24, T=8, g=g)
+    # judge random walks from the start and the rollouts themselves (prefixed by a start state)
+    walks = (torch.rand(48, 1, 2, generator=g, dtype=torch.float64) * SIZE
+             + ((torch.rand(48, 9, 2, generator=g, dtype=torch.float64) - 0.5) * 2).cumsum(1))
+    walks = torch.cat([walks, rollouts.states[:, :9]], dim=0)
+    mask = torch.cat([torch.ones(48, 9, dtype=torch.bool), rollouts.mask[:, :9]], dim=0)
+    sat_g = graph_satisfies(graph, walks, mask)
+    sat_spec = spec_satisfies(spec, walks, mask)
+    assert torch.equal(sat_g, sat_spec)
+    for name, op in OPERATORS.items():
+        res = op(graph, key, rollouts)
+        if res.declined:
+            assert res.graph is None and res.record.reason
+            continue
+        sat_r = graph_satisfies(res.graph, walks, mask)
+        assert not (sat_r & ~sat_g).any(), f"{name} is not a refinement"
+        assert not (sat_r & ~sat_spec).any(), f"{name} does not refine the spec"
+        report = check_records([res.record])
+        assert report.ok, (name, report.failures)
+        # retrain edges exist and each source is the refined edge's source's side or earlier
+        edges = {e.key for e in res.graph.edges}
+        assert set(res.retrain) <= edges and set(res.local_path) <= edges
+        assert res.local_path[0][0] == key[0] and res.local_path[-1][1] == key[1]
+        assert all(a[1] == b[0] for a, b in zip(res.local_path, res.local_path[1:]))
+        # retrain order: a new vertex is reached by an earlier retrain edge before it is left
+        old = {v.name for v in graph.vertices}
+        reached: set[str] = set()
+        for u, v in res.retrain:
+            assert u in old or u in reached, (name, res.retrain)
+            reached.add(v)
+        json.dumps(res.to_dict())
+
+
+def test_theorem1_on_the_operators_own_successes():
+    """Non-vacuous: trajectories that satisfy the refined graph exist and satisfy the original."""
+    from autospec.specs.spec import alw, ev, seq
+    A = Box([0, 0], [1, 1]).named("A")
+    G = Box([3, 0], [4, 4]).named("G")
+    lava = Box([1.8, 1.8], [2.2, 4]).named("LAVA")
+    spec = alw(seq(ev(A), ev(G)), ~lava)
+    graph = compile_graph(spec)
+    g = torch.Generator().manual_seed(0)
+    n, T = 40, 6
+    start = torch.rand(n, 2, generator=g, dtype=torch.float64) * 0.6 + 0.2
+    end = torch.rand(n, 2, generator=g, dtype=torch.float64) * torch.tensor([0.5, 3.5]) \
+        + torch.tensor([3.2, 0.2])
+    t = torch.linspace(0, 1, T + 1, dtype=torch.float64)[None, :, None]
+    states = start[:, None] + (end - start)[:, None] * t
+    reached = G.contains(states) & ~lava.contains(states).cumsum(1).bool()
+    success = reached.any(1)
+    violated = lava.contains(states).any(1)
+    r = Rollouts.synthetic(states, success, violated=violated)
+    full = torch.cat([start[:, None], states], dim=1)  # start -> (in A) -> ... -> G
+    total = 0
+    for name, op in OPERATORS.items():
+        res = op(graph, ("A", "G"), r)
+        if res.declined:
+            continue
+        sat_r = graph_satisfies(res.graph, full)
+        total += int(sat_r.sum())
+        assert not (sat_r & ~spec_satisfies(spec, full)).any(), name
+    assert total > 0
