@@ -23,6 +23,81 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(out=Path(args.out))
 
 
+def _default_out(scenario_name: str, seed: int, variant: str) -> Path:
+    return Path("runs") / scenario_name / f"{variant}-seed{seed}"
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from autospec.report import print_summary
+    from autospec.run import RunExistsError
+    from autospec.scenario import load_scenario
+    from autospec.specs import SpecError
+    from autospec.tracking import make_tracker
+
+    try:
+        scenario = load_scenario(args.scenario, seed=args.seed)
+    except SpecError as e:
+        print(f"autospec run: {e}", file=sys.stderr)
+        return 2
+    variant = "monolithic" if args.baseline == "monolithic" else \
+        ("dirl" if args.no_refine else "autospec")
+    out = Path(args.out) if args.out else _default_out(scenario.name, args.seed, variant)
+    tracker = make_tracker(args.logger, out, f"{scenario.name}-{variant}-seed{args.seed}",
+                           {"scenario": scenario.name, "seed": args.seed, "variant": variant,
+                            "search": scenario.search.to_dict(),
+                            "train": scenario.train.to_dict()})
+    try:
+        if args.baseline == "monolithic":
+            from autospec.baseline import run_monolithic
+
+            result = run_monolithic(scenario, seed=args.seed, out_dir=out, resume=args.resume,
+                                    metrics=tracker.scalar)
+            figures = {}
+        else:
+            from autospec.plots import run_figures
+            from autospec.run import run_scenario
+
+            outcome = run_scenario(scenario, seed=args.seed, refine=not args.no_refine,
+                                   out_dir=out, resume=args.resume, metrics=tracker.scalar)
+            for a in outcome.result["refinements"]:
+                tracker.event("refine/attempt", a, outcome.result["env_steps"])
+            figures = run_figures(outcome, scenario)
+            result = outcome.result
+        tracker.images(figures)
+    except RunExistsError as e:
+        print(f"autospec run: {e}", file=sys.stderr)
+        return 2
+    finally:
+        tracker.close()
+    print_summary(result, out, figures)
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from autospec.plots import show_scenario
+    from autospec.scenario import load_scenario
+    from autospec.specs import SpecError
+
+    try:
+        scenario = load_scenario(args.scenario, seed=args.seed)
+    except SpecError as e:
+        print(f"autospec show: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / scenario.name / "show"
+    for line in show_scenario(scenario, out):
+        print(line)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from autospec.plots import compare_runs
+
+    paths = compare_runs([Path(d) for d in args.dirs], Path(args.out))
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     names = args.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
@@ -49,6 +124,31 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run the embedded default scenario end to end")
     demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     demo.set_defaults(func=_cmd_demo)
+
+    run = sub.add_parser("run", help="run AutoSpec (or DiRL, or a baseline) on a scenario")
+    run.add_argument("scenario", help="a scenario file, a shipped scenario name, or 'default'")
+    run.add_argument("--seed", type=int, default=0, help="run seed (and gridworld100 instance)")
+    run.add_argument("--no-refine", action="store_true", help="plain DiRL: no refinement")
+    run.add_argument("--baseline", choices=["monolithic"], default=None,
+                     help="run a baseline instead of the graph search")
+    run.add_argument("--out", default=None,
+                     help="run folder (default runs/<scenario>/<variant>-seed<N>)")
+    run.add_argument("--logger", choices=["csv", "wandb", "none"], default="csv",
+                     help="experiment tracker (wandb runs offline unless configured)")
+    run.add_argument("--resume", action="store_true",
+                     help="continue a run in --out from its last learned edge")
+    run.set_defaults(func=_cmd_run)
+
+    show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no training)")
+    show.add_argument("scenario")
+    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--out", default=None)
+    show.set_defaults(func=_cmd_show)
+
+    plot = sub.add_parser("plot", help="figures comparing finished runs")
+    plot.add_argument("dirs", nargs="+", help="run folders (each with result.json)")
+    plot.add_argument("--out", default="runs/plots")
+    plot.set_defaults(func=_cmd_plot)
 
     bench = sub.add_parser("bench", help="speed benchmarks (print a table, save JSON)")
     bench.add_argument("names", nargs="*", help=f"which ones (default all): {list(BENCHMARKS)}")

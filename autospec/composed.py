@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 
-from autospec.envs.edge_task import edge_observation
+from autospec.envs.edge_task import target_anchor, target_features
 from autospec.specs import Region
 
 __all__ = ["Stage", "ComposedPolicy"]
@@ -26,6 +26,12 @@ class Stage:
 
     policy: TensorDictModule
     target: Region
+    anchor: torch.Tensor
+    """the point the edge env's task features point at (:func:`target_anchor`)"""
+
+    @staticmethod
+    def of(policy: TensorDictModule, target: Region, state_dim: int) -> "Stage":
+        return Stage(policy, target, target_anchor(target, state_dim))
 
 
 class ComposedPolicy(TensorDictModuleBase):
@@ -67,7 +73,8 @@ class ComposedPolicy(TensorDictModuleBase):
             rows = stage == j
             if not rows.any():
                 continue
-            sub = TensorDict({"observation": edge_observation(obs[rows], state[rows], s.target)},
+            feats = target_features(state[rows], s.anchor).to(obs.dtype)
+            sub = TensorDict({"observation": torch.cat((obs[rows], feats), dim=-1)},
                              batch_size=[int(rows.sum())])
             action[rows] = s.policy(sub)["action"].to(action.dtype)
         tensordict.set("action", action)
@@ -114,7 +121,8 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
     from autospec.trainers.evaluate import wilson_interval
     from autospec.trainers.protocol import draw_seed
 
-    stages = [Stage(policies[(u, v)], graph.target_region((u, v))) for u, v in zip(path, path[1:])]
+    stages = [Stage.of(policies[(u, v)], graph.target_region((u, v)), world.state_dim)
+              for u, v in zip(path, path[1:])]
     env = world.make_base_env(n)
     env.set_start_sampler(world.initial)
     env.set_seed(draw_seed(generator))

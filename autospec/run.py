@@ -105,7 +105,7 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
 
     t0 = time.perf_counter()
     torch.manual_seed(seed)
-    world = scenario.world(seed)
+    world = scenario.world()
     graph = scenario.graph
     atomic_write_json(out / "graph_original.json", graph.to_dict())
     learner = learner if learner is not None else PPOLearner(scenario.train)

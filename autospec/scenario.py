@@ -96,17 +96,19 @@ class Scenario:
     formula: str
     search: SearchConfig
     train: PPOConfig
+    seed: int = 0
+    """the instance seed of generated worlds"""
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
 
     @property
     def graph(self) -> AbstractGraph:
         return compile_graph(self.spec)
 
-    def world(self, seed: int = 0) -> World:
-        """Build the world (the seed matters for generated worlds such as gridworld100)."""
+    def world(self) -> World:
+        """Build the world (generated worlds use :attr:`seed`)."""
         from autospec.worlds import build_world
 
-        return build_world(self, seed)
+        return build_world(self, self.seed)
 
 
 def _err(source: str, key: str, msg: str) -> SpecError:
@@ -199,8 +201,11 @@ def _region(name: str, d: Any, known: dict[str, Named], layout: Any, source: str
 
 
 def parse_scenario(text: str, source: str = "<scenario>", *,
-                   default_name: str = "scenario") -> Scenario:
-    """Parse scenario TOML text (errors name ``source``, the key and the problem)."""
+                   default_name: str = "scenario", seed: int = 0) -> Scenario:
+    """Parse scenario TOML text (errors name ``source``, the key and the problem).
+
+    ``seed`` picks the instance of generated worlds (gridworld100) unless ``[env].seed`` does.
+    """
     from autospec.worlds import base_regions, layout_for
 
     try:
@@ -215,8 +220,8 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
     kind = env.get("kind")
     if kind not in ENV_KINDS:
         raise _err(source, "[env].kind", f"expected one of {list(ENV_KINDS)}, got {kind!r}")
-    layout = layout_for(env, source)
-    regions: dict[str, Named] = dict(base_regions(env, source))
+    layout = layout_for(env, source, seed)
+    regions: dict[str, Named] = dict(base_regions(env, source, seed))
     for name, d in _table(raw, "regions", source, required=kind == "rooms").items():
         if name in regions:
             raise _err(source, f"[regions].{name}", "defined twice (or clashes with a region "
@@ -253,7 +258,7 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
     if not isinstance(name, str):
         raise _err(source, "name", "expected a string")
     return Scenario(name, str(raw.get("description", "")), source, env, regions, spec, formula,
-                    search, train, raw)
+                    search, train, seed, raw)
 
 
 def scenario_dir() -> Path:
@@ -276,10 +281,10 @@ def find_scenario(name_or_path: str) -> Path | None:
                     f"shipped: {known + ['default']})")
 
 
-def load_scenario(name_or_path: str) -> Scenario:
+def load_scenario(name_or_path: str, seed: int = 0) -> Scenario:
     """Load a scenario by file path, shipped name, or ``default`` (the embedded one)."""
     path = find_scenario(name_or_path)
     if path is None:
         return parse_scenario(DEFAULT_SCENARIO, "<default scenario>",
-                              default_name="demo_nine_rooms")
-    return parse_scenario(path.read_text(), str(path), default_name=path.stem)
+                              default_name="demo_nine_rooms", seed=seed)
+    return parse_scenario(path.read_text(), str(path), default_name=path.stem, seed=seed)

@@ -221,7 +221,7 @@ class Search:
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
                 start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
-        from autospec.refine import Rollouts, candidates
+        from autospec.refine import RefineOptions, Rollouts, candidates
 
         accepted = sum(a.accepted for a in self.refinements)
         if accepted >= self.config.max_refinements:
@@ -231,25 +231,28 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        baseline = out.p
-        for cand in candidates(graph, edge.key, rollouts, avoid_k=self.config.avoid_k):
+        for cand in candidates(graph, edge.key, rollouts, RefineOptions(k=self.config.avoid_k)):
             rec = cand.record.to_dict()
             if cand.graph is None:
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
-                                                          baseline, rec, raw=cand.record))
+                                                          out.p, rec, raw=cand.record))
                 self.log(f"    {rec['operator']}: declined ({rec['reason']})")
                 continue
-            local = self._local_edges(graph, cand.graph, cand.local_path, start, parent)
-            if local is None:
+            score, baseline = -1.0, out.p
+            for alternative in cand.alternatives or (cand.local_path,):
+                local = self._local_edges(graph, cand.graph, alternative, start, parent)
+                if local is None:
+                    continue
+                extra = len(local) - len(alternative)  # edges prepended (PastRefine)
+                if extra:
+                    baseline = self._local_score(graph, [graph.edge(*e.key) for e in
+                                                         local[:extra]] + [edge], start)
+                score = max(score, self._local_score(cand.graph, local, start))
+            if score < 0:
                 rec["reason"] = "its local path starts at a vertex with no known start states"
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
-                                                          baseline, rec, raw=cand.record))
+                                                          out.p, rec, raw=cand.record))
                 continue
-            base_local = [graph.edge(*e.key) if e.key in {x.key for x in graph.edges} else e
-                          for e in local[:-len(cand.local_path)]] + [edge]
-            baseline = self._local_score(graph, base_local, start) if len(base_local) > 1 \
-                else out.p
-            score = self._local_score(cand.graph, local, start)
             attempt = RefinementAttempt(rec["operator"], edge.key, False, score, baseline, rec,
                                         cand.graph, cand.record)
             self.refinements.append(attempt)

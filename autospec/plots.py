@@ -1,0 +1,169 @@
+"""Figures of runs: progress curves, graphs before/after, the world with regions and
+trajectories, and comparisons of finished runs (``autospec plot``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import matplotlib.pyplot as plt  # noqa: E402
+
+from autospec.io import read_json  # noqa: E402
+from autospec.specs.graph import AbstractGraph  # noqa: E402
+
+if TYPE_CHECKING:
+    from autospec.run import RunOutcome
+    from autospec.scenario import Scenario
+
+__all__ = ["run_figures", "show_scenario", "compare_runs", "edge_probabilities"]
+
+
+def edge_probabilities(result: dict[str, Any]) -> dict[tuple[str, str], float]:
+    """``{(source, target): p}`` from result.json's edges (the last record of each key wins)."""
+    return {(e["source"], e["target"]): e["success_probability"] for e in result["edges"]}
+
+
+def _progress_axes(ax: Any, result: dict[str, Any], curves: dict[str, Any], label: str,
+                   colour: str | None = None) -> None:
+    prog = curves.get("progress", [])
+    if prog:
+        xs = [p["env_steps"] for p in prog]
+        ys = [p["p"] for p in prog]
+        ax.plot(xs, ys, "o", ms=4, alpha=0.5, color=colour)
+    ax.plot([result["env_steps"]], [result["success_probability"]], "*", ms=14, color=colour,
+            label=f"{label}: {result['success_probability']:.2f}")
+    offset = 0
+    for e in curves.get("edges", []):
+        pts = [c for c in e["curve"] if c.get("success_rate") is not None]
+        if pts:
+            ax.plot([offset + c["env_steps"] for c in pts], [c["success_rate"] for c in pts],
+                    "-", lw=0.8, alpha=0.6, color=colour)
+            offset += pts[-1]["env_steps"]
+
+
+def _world_panel(ax: Any, world: Any, scenario: "Scenario", graph: AbstractGraph | None,
+                 states: Any = None, success: Any = None, title: str = "") -> None:
+    original = {n: r for n, r in scenario.regions.items()}
+    refined = {}
+    if graph is not None:
+        base = scenario.graph
+        names = {v.name for v in base.vertices}
+        for v in graph.vertices:
+            if v.name == graph.source:
+                continue
+            if v.name not in names or v.region != base.vertex(v.name).region:
+                refined[v.name] = v.region
+        for e in graph.edges:
+            try:
+                old = base.edge(e.source, e.target).safety
+            except Exception:
+                old = None
+            if old is not None and e.safety != old:
+                refined[f"safe {e.source}->{e.target}"] = e.safety
+    world.draw(ax=ax, regions=original, refined=refined, trajectories=states, success=success,
+               title=title)
+
+
+def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
+    """Write the per-run figures into the run folder; return ``{name: path}``."""
+    out = outcome.out_dir
+    result = outcome.result
+    curves = read_json(out / "curves.json") if (out / "curves.json").exists() else {}
+    paths: dict[str, Path] = {}
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    _progress_axes(ax, result, curves, "AutoSpec" if result["refine"] else "DiRL")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success probability")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(f"{scenario.name}: edge estimates (dots), training curves, end-to-end (star)")
+    ax.legend(loc="lower right")
+    paths["progress"] = out / "progress.png"
+    fig.savefig(paths["progress"], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    probs = edge_probabilities(result)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    scenario.graph.draw(ax=axes[0], probabilities=probs, title="original graph")
+    outcome.graph.draw(ax=axes[1], probabilities=probs, highlight=outcome.path,
+                       title="refined graph (chosen path thick)")
+    paths["graphs"] = out / "graphs.png"
+    fig.savefig(paths["graphs"], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    world = scenario.world()
+    if world.draw is not None:
+        fig, ax = plt.subplots(figsize=(6, 6))
+        states = outcome.composed.states[:80] if outcome.composed is not None else None
+        success = outcome.composed.success[:80] if outcome.composed is not None else None
+        _world_panel(ax, world, scenario, outcome.graph, states, success,
+                     f"{scenario.name}: success {result['success_probability']:.2f}")
+        paths["layout"] = out / "layout.png"
+        fig.savefig(paths["layout"], dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    return paths
+
+
+def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
+    """Draw the scenario's graph and world (no training); yield lines to print."""
+    out.mkdir(parents=True, exist_ok=True)
+    graph = scenario.graph
+    yield f"scenario {scenario.name}: {scenario.description}"
+    yield f"formula: {scenario.formula}"
+    yield (f"abstract graph: {len(graph.vertices)} vertices, {len(graph.edges)} edges, "
+           f"finals {list(graph.finals)}")
+    yield graph.to_mermaid()
+    fig = graph.draw(title=scenario.name)
+    fig.savefig(out / "graph.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    yield f"wrote {out / 'graph.png'}"
+    world = scenario.world()
+    if world.draw is not None:
+        fig, ax = plt.subplots(figsize=(6, 6))
+        _world_panel(ax, world, scenario, None, title=scenario.name)
+        fig.savefig(out / "layout.png", dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        yield f"wrote {out / 'layout.png'}"
+
+
+def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
+    """Overlay finished runs: success vs env steps, and a bar chart of end-to-end success."""
+    out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for d in dirs:
+        if not (d / "result.json").exists():
+            raise FileNotFoundError(f"{d} has no result.json (is the run finished?)")
+        res = read_json(d / "result.json")
+        cur = read_json(d / "curves.json") if (d / "curves.json").exists() else {}
+        runs.append((d, res, cur))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for i, (d, res, cur) in enumerate(runs):
+        variant = res.get("variant") or ("AutoSpec" if res.get("refine") else "DiRL")
+        _progress_axes(ax, res, cur, f"{res['scenario']} {variant} s{res['seed']}",
+                       colours[i % len(colours)])
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success probability")
+    ax.set_ylim(-0.03, 1.03)
+    ax.legend(fontsize=7, loc="lower right")
+    p1 = out / "success_vs_steps.png"
+    fig.savefig(p1, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(max(4, 0.9 * len(runs) + 2), 3.5))
+    labels = [f"{r['scenario']}\n{r.get('variant') or ('AutoSpec' if r.get('refine') else 'DiRL')}"
+              f" s{r['seed']}" for _, r, _ in runs]
+    vals = [r["success_probability"] for _, r, _ in runs]
+    errs = [[v - r["success_ci95"][0] for v, (_, r, _) in zip(vals, runs)],
+            [r["success_ci95"][1] - v for v, (_, r, _) in zip(vals, runs)]]
+    ax.bar(range(len(runs)), vals, yerr=errs, color=[colours[i % len(colours)]
+                                                    for i in range(len(runs))])
+    ax.set_xticks(range(len(runs)), labels, fontsize=7)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("end-to-end success (95% CI)")
+    p2 = out / "success_bars.png"
+    fig.savefig(p2, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return [p1, p2]

@@ -1,0 +1,72 @@
+import pytest
+
+from autospec.scenario import DEFAULT_SCENARIO, load_scenario, parse_scenario
+from autospec.specs import SpecError
+from autospec.specs.graph import compile_graph
+
+GOOD = """
+name = "t"
+[env]
+kind = "rooms"
+layout = "nine_rooms"
+start = "S"
+blocked = [[[2, 1], [2, 2]]]
+doors = [{ rooms = [[1, 2], [2, 2]], width = 1.0, offset = 1.5 }]
+[regions]
+S = { centre = [0, 0] }
+G = { box = [[23, 23], [25, 25]] }
+L = { ball = [[13, 4], 1.5] }
+M = { rooms = [[2, 0], [2, 1]] }
+SAFE = { expr = "!L" }
+[spec]
+formula = "achieve M; achieve G ensuring SAFE"
+[search]
+threshold = 0.8
+[train]
+preset = "fast"
+num_envs = 64
+frames_per_batch = 2048
+minibatch_size = 512
+"""
+
+
+def test_good_scenario_parses():
+    sc = parse_scenario(GOOD, "good.toml")
+    assert sc.name == "t" and sc.search.threshold == 0.8 and sc.train.num_envs == 64
+    assert set(sc.regions) == {"S", "G", "L", "M", "SAFE"}
+    g = compile_graph(sc.spec)
+    assert len(g.edges) == 2
+    lo, hi = sc.regions["M"].bounding_box()
+    assert list(lo) == [20, 0] and list(hi) == [28, 18]
+
+
+def test_default_scenario_parses():
+    sc = load_scenario("default")
+    assert sc.name == "demo_nine_rooms" and len(sc.graph.edges) == 4
+    assert parse_scenario(DEFAULT_SCENARIO).formula == sc.formula
+
+
+@pytest.mark.parametrize("change,message", [
+    (("kind = \"rooms\"", "kind = \"mars\""), r"\[env\].kind: expected one of"),
+    (("G = { box = [[23, 23], [25, 25]] }", "G = { box = [[23, 23], [25]] }"),
+     r"\[regions\].G.box\[1\]: expected 2 numbers"),
+    (("G = { box", "G = { boks"), r"\[regions\].G: unknown key"),
+    (("formula = \"achieve M;", "formula = \"achieve Q;"), "unknown region 'Q'"),
+    (("threshold = 0.8", "treshold = 0.8"), r"\[search\]: unknown key"),
+    (("num_envs = 64", "num_envs = \"many\""), r"\[train\]"),
+    (("start = \"S\"", "start = \"NOPE\""), r"\[env\].start: unknown region 'NOPE'"),
+    (("[spec]", "[spec"), "invalid TOML"),
+    (("layout = \"nine_rooms\"", "layout = \"ten_rooms\""), "unknown rooms layout"),
+    (("SAFE = { expr = \"!L\" }", "SAFE = { expr = \"!L &\" }"), r"\[regions\].SAFE.expr"),
+])
+def test_bad_scenarios_name_file_key_and_problem(change, message):
+    old, new = change
+    assert old in GOOD
+    with pytest.raises(SpecError, match=message) as err:
+        parse_scenario(GOOD.replace(old, new), "bad.toml")
+    assert "bad.toml" in str(err.value)
+
+
+def test_unknown_scenario_name_lists_shipped_ones():
+    with pytest.raises(SpecError, match="no scenario file 'nope'"):
+        load_scenario("nope")
