@@ -39,8 +39,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except SpecError as e:
         print(f"autospec run: {e}", file=sys.stderr)
         return 2
+    refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
-        ("dirl" if args.no_refine else "autospec")
+        ("autospec" if refine else "dirl")
     out = Path(args.out) if args.out else _default_out(scenario.name, args.seed, variant)
     tracker = make_tracker(args.logger, out, f"{scenario.name}-{variant}-seed{args.seed}",
                            {"scenario": scenario.name, "seed": args.seed, "variant": variant,
@@ -57,7 +58,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             from autospec.plots import run_figures
             from autospec.run import run_scenario
 
-            outcome = run_scenario(scenario, seed=args.seed, refine=not args.no_refine,
+            outcome = run_scenario(scenario, seed=args.seed, refine=refine,
                                    out_dir=out, resume=args.resume, metrics=tracker.scalar)
             for a in outcome.result["refinements"]:
                 tracker.event("refine/attempt", a, outcome.result["env_steps"])
@@ -157,6 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import logging
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines drown the progress
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)

@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from autospec.io import read_json  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
@@ -44,8 +46,8 @@ def _progress_axes(ax: Any, result: dict[str, Any], curves: dict[str, Any], labe
             offset += pts[-1]["env_steps"]
 
 
-def _world_panel(ax: Any, world: Any, scenario: "Scenario", graph: AbstractGraph | None,
-                 states: Any = None, success: Any = None, title: str = "") -> None:
+def _world_panel(world: Any, scenario: "Scenario", graph: AbstractGraph | None,
+                 states: Any = None, success: Any = None, title: str = "") -> Any:
     original = {n: r for n, r in scenario.regions.items()}
     refined = {}
     if graph is not None:
@@ -63,8 +65,8 @@ def _world_panel(ax: Any, world: Any, scenario: "Scenario", graph: AbstractGraph
                 old = None
             if old is not None and e.safety != old:
                 refined[f"safe {e.source}->{e.target}"] = e.safety
-    world.draw(ax=ax, regions=original, refined=refined, trajectories=states, success=success,
-               title=title)
+    return world.draw(regions=original, refined=refined, trajectories=states, success=success,
+                      title=title)
 
 
 def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
@@ -96,11 +98,10 @@ def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
 
     world = scenario.world()
     if world.draw is not None:
-        fig, ax = plt.subplots(figsize=(6, 6))
         states = outcome.composed.states[:80] if outcome.composed is not None else None
         success = outcome.composed.success[:80] if outcome.composed is not None else None
-        _world_panel(ax, world, scenario, outcome.graph, states, success,
-                     f"{scenario.name}: success {result['success_probability']:.2f}")
+        fig = _world_panel(world, scenario, outcome.graph, states, success,
+                           f"{scenario.name}: success {result['success_probability']:.2f}")
         paths["layout"] = out / "layout.png"
         fig.savefig(paths["layout"], dpi=110, bbox_inches="tight")
         plt.close(fig)
@@ -122,8 +123,7 @@ def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
     yield f"wrote {out / 'graph.png'}"
     world = scenario.world()
     if world.draw is not None:
-        fig, ax = plt.subplots(figsize=(6, 6))
-        _world_panel(ax, world, scenario, None, title=scenario.name)
+        fig = _world_panel(world, scenario, None, title=scenario.name)
         fig.savefig(out / "layout.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
         yield f"wrote {out / 'layout.png'}"
@@ -167,3 +167,46 @@ def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
     fig.savefig(p2, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return [p1, p2]
+
+
+def _box_edges(lo: Any, hi: Any) -> list[list[tuple[float, float, float]]]:
+    import itertools
+
+    corners = list(itertools.product(*zip(lo, hi)))
+    return [[a, b] for a, b in itertools.combinations(corners, 2)
+            if sum(x != y for x, y in zip(a, b)) == 1]
+
+
+def draw_arm_world(ax: Any = None, *, regions: dict | None = None, refined: dict | None = None,
+                   trajectories: Any = None, success: Any = None, title: str | None = None,
+                   **_: Any) -> Any:
+    """3-D picture of an arm world: region boxes (original solid, refined dashed) and the
+    end-effector trajectories coloured by success."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    if ax is None:
+        fig = plt.figure(figsize=(6.5, 6))
+        ax = fig.add_subplot(projection="3d")
+    fig = ax.figure
+    palette = {"WALL": "0.3", "RED": "tab:red", "GREEN": "tab:green", "START": "tab:blue"}
+    for style, group in (("-", regions or {}), ("--", refined or {})):
+        for name, region in group.items():
+            lo, hi = region.bounding_box()
+            if len(lo) != 3 or not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+                continue
+            col = palette.get(name, "black" if style == "--" else "tab:purple")
+            ax.add_collection3d(Line3DCollection(_box_edges(lo, hi), colors=col,
+                                                 linestyles=style, linewidths=1.2))
+            ax.text(*hi, name, color=col, fontsize=8)
+    if trajectories is not None:
+        S = np.asarray(trajectories, dtype=float)
+        ok = np.ones(len(S), bool) if success is None else np.asarray(success, bool)
+        for i in range(min(len(S), 60)):
+            ax.plot(S[i, :, 0], S[i, :, 1], S[i, :, 2], lw=0.7, alpha=0.6,
+                    color="tab:green" if ok[i] else "tab:red")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    if title:
+        ax.set_title(title)
+    return fig

@@ -59,7 +59,7 @@ description = "(achieve R20 ensuring !R10) or achieve R02, then achieve R22 (DiR
 kind = "rooms"
 layout = "nine_rooms"
 start = "R00"
-edge_horizon = 20
+edge_horizon = 40     # DiRL used 20 with longer steps; ours are <= 1 unit and rooms are 10 apart
 task_horizon = 150
 
 [regions]

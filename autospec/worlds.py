@@ -99,7 +99,7 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
     edge_h = int(env.get("edge_horizon", 20))
     task_h = int(env.get("task_horizon", 150))
     if kind in ("rooms", "gridworld100"):
-        from autospec.envs.plotting import draw_layout
+        from autospec.envs.plotting import plot_rooms
         from autospec.envs.rooms import RoomsEnv
 
         if kind == "gridworld100":
@@ -114,7 +114,7 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
             return RoomsEnv(layout, n, start_sampler=initial)
 
         def draw(ax=None, **kw: Any) -> Any:
-            return draw_layout(layout, ax=ax, **kw)
+            return plot_rooms(layout, ax=ax, **kw)
 
         return World(f"{kind}:{layout.name}", make_rooms, initial, 2, edge_h, task_h,
                      tuple(regions.items()), draw)
@@ -129,5 +129,10 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
             e.set_start_sampler(initial)
             return e
 
-        return World(kind, make_arm, initial, 3, edge_h, task_h, tuple(regions.items()))
+        def draw_arm(ax=None, **kw: Any) -> Any:
+            from autospec.plots import draw_arm_world
+
+            return draw_arm_world(ax=ax, **kw)
+
+        return World(kind, make_arm, initial, 3, edge_h, task_h, tuple(regions.items()), draw_arm)
     raise SpecError(f"[env].kind: unsupported kind {kind!r}", source=source)

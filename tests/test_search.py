@@ -1,0 +1,91 @@
+"""Small end-to-end searches that really train (seconds each)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from autospec.io import read_json
+from autospec.run import RunExistsError, run_scenario
+from autospec.scenario import parse_scenario
+
+TINY = """
+name = "tiny"
+[env]
+kind = "rooms"
+rows = 2
+cols = 2
+blocked = [[[0, 0], [0, 1]], [[0, 1], [1, 1]]]   # room (0, 1) is walled in
+start = "S"
+edge_horizon = 30
+task_horizon = 60
+[regions]
+S = { centre = [0, 0] }
+A = { centre = [0, 1] }
+B = { centre = [1, 0] }
+C = { centre = [1, 1] }
+[spec]
+formula = "FORMULA"
+[search]
+edge_budget = 60000
+eval_episodes = 200
+final_episodes = 200
+refine = false
+[train]
+preset = "fast"
+num_envs = 128
+frames_per_batch = 4096
+minibatch_size = 1024
+num_epochs = 4
+early_stop_success = 0.9
+early_stop_window = 200
+"""
+
+
+def tiny(formula: str):
+    return parse_scenario(TINY.replace("FORMULA", formula), "tiny.toml")
+
+
+def test_dijkstra_avoids_the_unlearnable_branch(tmp_path):
+    out = run_scenario(tiny("achieve A or achieve B"), seed=0, out_dir=tmp_path, log=lambda s: None)
+    res = out.result
+    edges = {(e["source"], e["target"]): e for e in res["edges"]}
+    assert edges[("start", "A")]["status"] == "bad"
+    assert edges[("start", "A")]["success_probability"] == 0.0
+    assert res["path"] == ["start", "B"]
+    assert res["success_probability"] >= 0.8
+    assert res["soundness"]["violations"] == 0
+    assert (tmp_path / "result.json").exists() and (tmp_path / "graph_refined.json").exists()
+    with pytest.raises(RunExistsError):
+        run_scenario(tiny("achieve A or achieve B"), seed=0, out_dir=tmp_path)
+
+
+def test_killed_run_resumes_from_its_last_edge(tmp_path):
+    scen = tmp_path / "two.toml"
+    scen.write_text(TINY.replace("FORMULA", "achieve B; achieve C"))
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "autospec.cli", "run", str(scen), "--out", str(out),
+           "--logger", "none"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 240
+        while not list(out.glob("edges/*/meta.json")):  # the first edge is checkpointed
+            assert proc.poll() is None, "the run ended before it could be killed"
+            assert time.time() < deadline
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert not (out / "result.json").exists()
+    lines: list[str] = []
+    res = run_scenario(parse_scenario(scen.read_text(), str(scen), default_name="two"), seed=0,
+                       out_dir=out, resume=True, log=lines.append).result
+    assert any("reloaded" in line for line in lines), lines
+    assert res["path"] == ["start", "B", "C"]
+    assert res["success_probability"] >= 0.7
+    assert read_json(out / "result.json")["scenario"] == "tiny"
