@@ -1,0 +1,235 @@
+"""Environment speed: env-steps/s of the batched rooms world against a per-step NumPy loop.
+
+    python -m benchmarks.bench_envs [--sizes 1 64 1024 8192] [--compiled both] [--out FILE]
+
+For each batch size N (16-rooms layout, uniform random actions):
+
+* ``step``          bare ``RoomsEnv.step`` (eager dynamics; ``step_compiled``: torch.compile-d);
+* ``edge_rollout``  ``make_edge_env(...).rollout(T, break_when_any_done=False)`` with random
+  actions (reward shaping, task features, StepCounter, auto-resets);
+* ``collector``     ``torchrl.collectors.Collector`` over the edge env with a random policy;
+* ``numpy_loop``    the same dynamics written as a plain per-step NumPy function, stepping one
+  environment at a time (as DiRL does); independent of N.
+
+Prints a table and saves JSON (``--out``, default ``benchmarks/results/envs.json``). Goals at
+N = 8192 on a 2-core machine: >= 20M steps/s bare, >= 1M through the Collector, >= 100x the
+NumPy loop. Timings are the best of ``--repeats`` runs; the machine's load average is recorded
+because other processes on a 2-core box easily halve these numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from autospec.envs.edge_task import make_edge_env
+from autospec.envs.layouts import MAX_STEP, SIXTEEN_ROOMS, RoomsLayout
+from autospec.envs.rooms import RoomsEnv, layout_tensors
+from autospec.envs.samplers import RegionSampler
+from autospec.specs import EVERYTHING
+
+__all__ = ["main", "numpy_step", "UniformPolicy"]
+
+
+# ---------------------------------------------------------------------- baseline
+def numpy_step(state: np.ndarray, action: np.ndarray, gaps: np.ndarray,
+               layout: RoomsLayout) -> np.ndarray:
+    """One step of one environment with NumPy scalars: the rooms dynamics, written plainly.
+
+    Same rule as :func:`autospec.envs.rooms.rooms_step` (refuse a step whose segment leaves free
+    space; check the nearest wall slab per axis), one state ``[2]`` at a time.
+    """
+    a = np.clip(action, -1.0, 1.0)
+    speed = (a[0] + 1.0) * 0.5 * MAX_STEP
+    angle = a[1] * math.pi
+    end = state + speed * np.array([math.cos(angle), math.sin(angle)])
+    p, room, w = layout.period, layout.room_size, layout.wall
+    d = end - state
+    k = np.floor((state + 1.5 * p - room - w / 2) / p)
+    row = gaps[int(k[0]) * (layout.cols + 1) + int(k[1])]
+    for axis in (0, 1):
+        u = state[axis] - (k[axis] * p + room - p)
+        e = u + d[axis]
+        if max(u, e) <= 0 or min(u, e) >= w:
+            continue  # the segment misses this slab
+        other = 1 - axis
+        if d[axis] == 0:
+            t0, t1 = 0.0, 1.0
+        else:
+            ta, tb = -u / d[axis], (w - u) / d[axis]
+            t0, t1 = max(min(ta, tb), 0.0), min(max(ta, tb), 1.0)
+        oa = state[other] + t0 * d[other]
+        ob = state[other] + t1 * d[other]
+        lo, hi = min(oa, ob), max(oa, ob)
+        g = row[4 * axis: 4 * axis + 4]
+        if not ((g[0] <= lo and hi <= g[1]) or (g[2] <= lo and hi <= g[3])):
+            return state
+    return end
+
+
+def _bench_numpy(layout: RoomsLayout, steps: int, seed: int) -> float:
+    rng = np.random.default_rng(seed)
+    gaps = layout_tensors(layout).gaps.numpy()
+    actions = rng.uniform(-1, 1, size=(steps, 2))
+    s = np.array([4.0, 4.0])
+    t0 = time.perf_counter()
+    for i in range(steps):
+        s = numpy_step(s, actions[i], gaps, layout)
+    return steps / (time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- torch side
+def _best(fn: Callable[[], None], repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _bench_step(layout: RoomsLayout, n: int, steps: int, repeats: int, compiled: bool) -> float:
+    env = RoomsEnv(layout, n, seed=0, compile_dynamics=compiled)
+    td = env.reset()
+    td.set("action", torch.rand(n, 2, generator=env.generator) * 2 - 1)
+    for _ in range(3):  # warm-up (and compilation)
+        env.step(td)
+
+    def run() -> None:
+        for _ in range(steps):
+            env.step(td)
+
+    return n * steps / _best(run, repeats)
+
+
+class UniformPolicy:
+    """Uniform random actions in ``[-1, 1]^2`` for ``n`` envs, from its own generator.
+
+    (``env.rollout(policy=None)`` would call ``TransformedEnv.rand_action``, which compares
+    the full specs on every step; torchrl's ``RandomPolicy`` samples through the spec. Both
+    cost more than the environment at large N, so they would measure the wrong thing.)
+    """
+
+    def __init__(self, n: int, seed: int = 0) -> None:
+        self.n = n
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __call__(self, td):
+        td.set("action", torch.rand(self.n, 2, generator=self.generator) * 2 - 1)
+        return td
+
+
+def _edge_env(layout: RoomsLayout, n: int, horizon: int, compiled: bool):
+    base = RoomsEnv(layout, n, seed=0, compile_dynamics=compiled)
+    start = RegionSampler(layout.room_centre(0, 0), 2)
+    target = layout.room_centre(2, 2)
+    safety = EVERYTHING - layout.room_centre(1, 0)
+    return make_edge_env(base, target, safety, start, horizon)
+
+
+def _bench_rollout(layout: RoomsLayout, n: int, steps: int, repeats: int, compiled: bool) -> float:
+    env = _edge_env(layout, n, 20, compiled)
+    policy = UniformPolicy(n)
+    env.rollout(3, policy, break_when_any_done=False)
+
+    def run() -> None:
+        env.rollout(steps, policy, break_when_any_done=False)
+
+    return n * steps / _best(run, repeats)
+
+
+def _bench_collector(layout: RoomsLayout, n: int, steps: int, repeats: int,
+                     compiled: bool) -> float:
+    from torchrl.collectors import Collector
+
+    env = _edge_env(layout, n, 20, compiled)
+    frames = n * steps
+    collector = Collector(env, UniformPolicy(n), frames_per_batch=frames,
+                          total_frames=frames * (repeats + 1),
+                          auto_register_policy_transforms=False)
+    times = []
+    t0 = time.perf_counter()
+    for i, _batch in enumerate(collector):
+        t1 = time.perf_counter()
+        if i > 0:  # the first batch includes start-up
+            times.append(t1 - t0)
+        t0 = time.perf_counter()
+    collector.shutdown()
+    return frames / min(times)
+
+
+# ---------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> dict:
+    """Run the benchmark, print a table, save JSON; returns the result dict."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 8192])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--budget", type=float, default=2e6,
+                    help="env-steps per timed run (steps per run = budget / N, within 20..2000)")
+    ap.add_argument("--numpy-steps", type=int, default=20_000)
+    ap.add_argument("--compiled", choices=["none", "largest", "all"], default="largest",
+                    help="also time the torch.compile-d dynamics (compiles once per N, 5-30 s)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch intra-op threads (2 threads only help at N >= 65536)")
+    ap.add_argument("--out", default="benchmarks/results/envs.json")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    layout = SIXTEEN_ROOMS
+
+    numpy_sps = _bench_numpy(layout, args.numpy_steps, 0)
+    rows = []
+    for n in args.sizes:
+        steps = int(min(2000, max(20, args.budget // n)))
+        row = {"N": n, "steps_per_run": steps,
+               "step": _bench_step(layout, n, steps, args.repeats, False),
+               "edge_rollout": _bench_rollout(layout, n, steps, args.repeats, False),
+               "collector": _bench_collector(layout, n, min(steps, 200), args.repeats, False)}
+        if args.compiled == "all" or (args.compiled == "largest" and n == max(args.sizes)):
+            row["step_compiled"] = _bench_step(layout, n, steps, args.repeats, True)
+            row["edge_rollout_compiled"] = _bench_rollout(layout, n, steps, args.repeats, True)
+            row["collector_compiled"] = _bench_collector(layout, n, min(steps, 200),
+                                                          args.repeats, True)
+        row["step_vs_numpy"] = row["step"] / numpy_sps
+        rows.append(row)
+
+    largest = max(rows, key=lambda r: r["N"])
+    best_step = max(largest["step"], largest.get("step_compiled", 0.0))
+    best_coll = max(largest["collector"], largest.get("collector_compiled", 0.0))
+    result = {
+        "layout": layout.name, "threads": torch.get_num_threads(),
+        "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+        "machine": platform.machine(), "torch": torch.__version__,
+        "numpy_loop_steps_per_s": numpy_sps, "rows": rows,
+        "goals": {"N": largest["N"],
+                  "bare_step_20M": best_step >= 20e6,
+                  "collector_1M": best_coll >= 1e6,
+                  "vs_numpy_100x": best_step / numpy_sps >= 100},
+    }
+    cols = ["step", "step_compiled", "edge_rollout", "edge_rollout_compiled", "collector",
+            "collector_compiled"]
+    print(f"numpy per-step loop (one env): {numpy_sps / 1e3:.1f}k steps/s   "
+          f"(threads={result['threads']}, load avg {result['load_average_1min']:.2f} "
+          f"on {result['cpu_count']} cores)")
+    print(f"{'N':>6} " + " ".join(f"{c:>22}" for c in cols) + f" {'step/numpy':>11}")
+    for r in rows:
+        cells = [f"{r[c] / 1e6:>19.3f} M/s" if c in r else f"{'-':>22}" for c in cols]
+        print(f"{r['N']:>6} " + " ".join(cells) + f" {r['step_vs_numpy']:>10.0f}x")
+    print("goals at N={N}: bare >= 20M/s: {bare_step_20M}; collector >= 1M/s: {collector_1M}; "
+          ">= 100x numpy: {vs_numpy_100x}".format(**result["goals"]))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()

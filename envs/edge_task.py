@@ -1,0 +1,251 @@
+"""The edge task: turn a base env into the reach-avoid task of one abstract-graph edge ``u -> u'``.
+
+:func:`make_edge_env` returns ``TransformedEnv(base, Compose(EdgeTask(...), StepCounter(horizon)))``
+after installing the edge's start sampler on the base env (the states where the source vertex was
+reached). Keys of each step's ``"next"``:
+
+* ``"state"`` — unchanged, the physical state regions talk about;
+* ``"observation"`` — ``cat(base observation, target_features(state, anchor))``; in 2-D that is
+  the paper's ``(x, y, angle, distance)``;
+* ``"reward"`` — DiRL-style shaped reward (below);
+* ``"success"`` / ``"violated"`` — bool ``[N, 1]``: the target was reached while safe / the safety
+  region was left;
+* ``"terminated"`` — OR-ed with ``success | violated``; ``"truncated"`` after ``horizon`` steps.
+
+Reward (:class:`EdgeReward`), evaluated on the state ``s'`` after each step::
+
+    r = clamp(rho_target(s'), -scale, scale) / scale       # in [-1, 1]; negative until reached
+        + success_bonus     * [success]                     # the step that reaches the target
+        - violation_penalty * [violated]                    # the step that leaves the safe set
+
+``rho`` is the region robustness (signed distance; ``±inf`` for EVERYTHING/NOTHING, hence the
+clamp). ``scale`` defaults to the diameter of the base env's bounded state spec (so the target
+term is never saturated inside the world), else 100. ``violation_penalty`` defaults to the
+horizon: since the target term is ``>= -1`` per step, ending an episode by leaving the safe set
+is never better than staying safe until the horizon. A step that reaches the target *and* leaves
+the safe set is a violation, not a success (DiRL: success needs every state safe). Episodes start
+with ``success = violated = False``: reaching is judged on states after steps, so a start state
+already inside the target succeeds on the first step that stays there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import Compose, EnvBase, StepCounter, Transform, TransformedEnv
+
+from autospec.specs import EVERYTHING, Region, SpecError
+
+from .samplers import StartSampler
+
+__all__ = ["EdgeReward", "EdgeTask", "make_edge_env", "target_anchor", "target_features",
+           "num_target_features"]
+
+DEFAULT_SCALE = 100.0
+"""Robustness scale used when the base env's state spec is unbounded."""
+
+
+def num_target_features(state_dim: int) -> int:
+    """How many features :func:`target_features` adds: 2 in 2-D (angle, distance), else ``D + 1``."""
+    return 2 if state_dim == 2 else state_dim + 1
+
+
+def target_features(state: torch.Tensor, target_anchor: torch.Tensor) -> torch.Tensor:
+    """Task features of a target anchor point seen from ``state``; a pure tensor function.
+
+    :param state: ``[..., D]`` states.
+    :param target_anchor: ``[D]`` or ``[..., D]`` anchor points (see :func:`target_anchor`).
+        ``nan`` in a coordinate means "the target does not constrain it": that coordinate's
+        offset counts as 0.
+    :returns: for ``D == 2``: ``[..., 2]`` = ``(angle, distance)`` of the offset
+        ``anchor - state`` (``angle = atan2(dy, dx)`` in ``[-pi, pi]``); otherwise
+        ``[..., D + 1]`` = (unit direction, distance), the direction being 0 at distance 0.
+    """
+    state = state.to(torch.get_default_dtype()) if not state.is_floating_point() else state
+    anchor = target_anchor.to(dtype=state.dtype, device=state.device)
+    if anchor.shape[-1] != state.shape[-1]:
+        raise ValueError(f"target_features: anchor has {anchor.shape[-1]} coordinates, the state "
+                         f"has {state.shape[-1]}")
+    offset = torch.nan_to_num(anchor - state, nan=0.0)
+    dist = torch.linalg.vector_norm(offset, dim=-1, keepdim=True)
+    if state.shape[-1] == 2:
+        return torch.cat((torch.atan2(offset[..., 1:2], offset[..., 0:1]), dist), dim=-1)
+    direction = offset / dist.clamp_min(1e-12)
+    return torch.cat((direction, dist), dim=-1)
+
+
+def target_anchor(target: Region, state_dim: int) -> torch.Tensor:
+    """The point the task features point at: the centre of ``target``'s bounding box, ``[D]``.
+
+    Fallbacks per coordinate: bounded on one side only (e.g. a half-space) -> that finite bound
+    (the boundary the agent has to cross); unbounded on both sides or not constrained by the
+    target at all -> ``nan`` (:func:`target_features` then ignores that coordinate).
+    """
+    target.check_state_dim(state_dim, where="edge target")
+    anchor = torch.full((state_dim,), math.nan, dtype=torch.float32)
+    lo, hi = target.bounding_box()
+    for j, d in enumerate(target.dims):
+        a, b = float(lo[j]), float(hi[j])
+        if math.isfinite(a) and math.isfinite(b):
+            anchor[d] = (a + b) / 2 if b >= a else math.nan  # empty box: nothing to point at
+        elif math.isfinite(a):
+            anchor[d] = a
+        elif math.isfinite(b):
+            anchor[d] = b
+    return anchor
+
+
+@dataclass(frozen=True)
+class EdgeReward:
+    """Shaped reward of an edge task (see the module docstring for the formula)."""
+
+    scale: float | None = None
+    """Robustness at which the target term saturates at ±1; None: the state box diameter."""
+    success_bonus: float = 1.0
+    """Added on the step that reaches the target (safely)."""
+    violation_penalty: float | None = None
+    """Subtracted on the step that leaves the safety region; None: the horizon."""
+
+    def __post_init__(self) -> None:
+        if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
+        for what in ("success_bonus", "violation_penalty"):
+            v = getattr(self, what)
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"EdgeReward.{what} must be finite, got {v}")
+
+
+def _state_box_diameter(env: EnvBase) -> float | None:
+    spec = env.full_observation_spec.get("state", None)
+    if not isinstance(spec, Bounded):
+        return None
+    lo = spec.space.low.reshape(-1, spec.shape[-1])[0].double().numpy()
+    hi = spec.space.high.reshape(-1, spec.shape[-1])[0].double().numpy()
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return None
+    diam = float(np.linalg.norm(hi - lo))
+    return diam if diam > 0 else None
+
+
+class EdgeTask(Transform):
+    """The reach-avoid task of one edge, as a TorchRL transform (use :func:`make_edge_env`).
+
+    :param target: the region to reach.
+    :param safety: the region to stay in (:data:`EVERYTHING` for no constraint).
+    :param state_dim: dimension of the base env's ``"state"``.
+    :param scale: robustness scale of the reward (resolved, > 0).
+    :param success_bonus: reward added on success.
+    :param violation_penalty: reward subtracted on violation.
+    """
+
+    def __init__(self, target: Region, safety: Region, state_dim: int, *, scale: float,
+                 success_bonus: float, violation_penalty: float) -> None:
+        super().__init__(in_keys=["state", "observation"],
+                         out_keys=["observation", "reward", "success", "violated"])
+        target.check_state_dim(state_dim, where="edge target")
+        safety.check_state_dim(state_dim, where="edge safety region")
+        self.target = target
+        self.safety = safety
+        self.state_dim = state_dim
+        self.scale = float(scale)
+        self.success_bonus = float(success_bonus)
+        self.violation_penalty = float(violation_penalty)
+        self.anchor = target_anchor(target, state_dim)
+        self.num_features = num_target_features(state_dim)
+
+    def _observe(self, td: TensorDictBase) -> None:
+        obs = td.get("observation")
+        feats = target_features(td.get("state"), self.anchor).to(obs.dtype)
+        td.set("observation", torch.cat((obs, feats), dim=-1))
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        self._observe(tensordict_reset)
+        shape = (*tensordict_reset.batch_size, 1)
+        tensordict_reset.set("success", torch.zeros(shape, dtype=torch.bool))
+        tensordict_reset.set("violated", torch.zeros(shape, dtype=torch.bool))
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        state = next_tensordict.get("state")
+        rho = self.target.robustness(state)
+        safe = self.safety.robustness(state) > 0
+        success = (rho > 0) & safe
+        violated = ~safe
+        reward = (rho.clamp(-self.scale, self.scale) / self.scale
+                  + self.success_bonus * success - self.violation_penalty * violated)
+        end = (success | violated).unsqueeze(-1)
+        next_tensordict.set("reward", reward.unsqueeze(-1).to(torch.float32))
+        next_tensordict.set("success", success.unsqueeze(-1))
+        next_tensordict.set("violated", violated.unsqueeze(-1))
+        next_tensordict.set("terminated", next_tensordict.get("terminated") | end)
+        next_tensordict.set("done", next_tensordict.get("done") | end)
+        self._observe(next_tensordict)
+        return next_tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError("EdgeTask needs the env step (it shapes rewards and terminations); "
+                           "use it inside a TransformedEnv, not as a stand-alone module")
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        obs = observation_spec["observation"]
+        shape = (*obs.shape[:-1], obs.shape[-1] + self.num_features)
+        observation_spec["observation"] = Unbounded(shape=shape, dtype=obs.dtype,
+                                                    device=obs.device)
+        flag_shape = (*observation_spec.shape, 1)
+        for key in ("success", "violated"):
+            observation_spec[key] = Categorical(2, shape=flag_shape, dtype=torch.bool,
+                                                device=obs.device)
+        return observation_spec
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        reward = reward_spec["reward"]
+        reward_spec["reward"] = Unbounded(shape=reward.shape, dtype=torch.float32,
+                                          device=reward.device)
+        return reward_spec
+
+
+def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING,
+                  start_sampler: StartSampler | None = None, horizon: int = 20, *,
+                  reward: EdgeReward = EdgeReward()) -> TransformedEnv:
+    """The task of one edge ``u -> u'`` on ``base_env`` (see the module docstring).
+
+    :param base_env: a batched AutoSpec base env (``"state"``, ``"observation"``, ``state_dim``,
+        ``set_start_sampler``, ``generator``).
+    :param target: the region ``beta(u')`` to reach.
+    :param safety: the edge's safety region ``beta(e)`` (leaving it ends the episode).
+    :param start_sampler: where episodes start (e.g. arrival states of the edge into ``u``);
+        installed on ``base_env``. ``None`` keeps the base env's current sampler.
+    :param horizon: steps per episode before truncation (DiRL: 20 per edge in 9 rooms).
+    :param reward: reward shaping parameters.
+    :returns: ``TransformedEnv(base_env, Compose(EdgeTask, StepCounter(horizon)))``.
+    :raises SpecError: if a region needs more state dims than the base env has.
+    :raises ValueError: for a bad horizon, a base env without the contract, or a start sampler
+        whose draws have the wrong shape.
+    """
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"make_edge_env: horizon must be a positive int, got {horizon!r}")
+    for attr in ("state_dim", "set_start_sampler", "generator"):
+        if not hasattr(base_env, attr):
+            raise ValueError(f"make_edge_env: base env {type(base_env).__name__} lacks "
+                             f"{attr!r} (not an AutoSpec base env)")
+    if not isinstance(target, Region) or not isinstance(safety, Region):
+        raise SpecError(f"make_edge_env: target and safety must be Regions, got "
+                        f"{type(target).__name__} and {type(safety).__name__}")
+    state_dim = int(base_env.state_dim)
+    if start_sampler is not None:
+        probe = start_sampler(2, torch.Generator().manual_seed(0))
+        if not isinstance(probe, torch.Tensor) or tuple(probe.shape) != (2, state_dim):
+            got = tuple(probe.shape) if isinstance(probe, torch.Tensor) else type(probe).__name__
+            raise ValueError(f"make_edge_env: start sampler {start_sampler!r} draws {got} for "
+                             f"n=2, expected (2, {state_dim})")
+        base_env.set_start_sampler(start_sampler)
+    scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
+    penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
+    task = EdgeTask(target, safety, state_dim, scale=scale, success_bonus=reward.success_bonus,
+                    violation_penalty=penalty)
+    return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))

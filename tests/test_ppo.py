@@ -1,0 +1,156 @@
+"""PPO learner: configuration, a real (small) training run, determinism, weights round trip."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from autospec.trainers import (ConfigError, EdgeLearner, PPOConfig, PPOLearner, TrainResult,
+                               env_dims, evaluate, load_policy, save_policy)
+from autospec.specs import Box
+
+from toy_envs import TARGET, nine_rooms_edge_factory, toy_edge_factory
+
+# a small batched setting that learns the toy edge in a few seconds
+SMALL = dict(num_envs=128, frames_per_batch=2048, minibatch_size=512, num_epochs=4, lr=1e-3)
+
+
+# ------------------------------------------------------------------------------ config
+def test_presets_have_the_documented_values() -> None:
+    paper = PPOConfig.preset("paper")
+    assert (paper.lr, paper.frames_per_batch, paper.minibatch_size, paper.num_epochs) == \
+        (3e-4, 2048, 64, 10)
+    assert (paper.gamma, paper.hidden_sizes, paper.num_envs) == (0.99, (64, 64), 1)
+    fast = PPOConfig.from_dict({})
+    assert fast == PPOConfig.preset("fast")
+    assert fast.num_envs >= 256 and fast.minibatch_size > paper.minibatch_size
+    assert fast.num_epochs < paper.num_epochs
+
+
+def test_from_dict_overrides_and_round_trips() -> None:
+    cfg = PPOConfig.from_dict({"preset": "paper", "lr": 1, "hidden_sizes": [32, 32],
+                               "early_stop_success": 0.9})
+    assert cfg.lr == 1.0 and isinstance(cfg.lr, float)
+    assert cfg.hidden_sizes == (32, 32) and cfg.num_envs == 1
+    assert PPOConfig.from_dict(cfg.to_dict()) == cfg
+    assert "early_stop_success" not in PPOConfig.preset("fast").to_dict()  # None: TOML has no null
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"learning_rate": 1e-3}, ["'learning_rate'", "scenario.toml [train]", "lr"]),
+    ({"preset": "slow"}, ["'slow'", "fast", "paper"]),
+    ({"num_envs": 2.5}, ["'num_envs'", "integer"]),
+    ({"normalize_advantage": 1}, ["'normalize_advantage'", "true or false"]),
+    ({"hidden_sizes": 64}, ["'hidden_sizes'", "list"]),
+    ({"num_envs": 3, "frames_per_batch": 100, "minibatch_size": 10}, ["multiple", "num_envs"]),
+    ({"activation": "gelu"}, ["'activation'", "tanh"]),
+    ({"early_stop_success": 1.5}, ["early_stop_success"]),
+])
+def test_from_dict_rejects_bad_tables_with_a_clear_message(table: dict, words: list[str]) -> None:
+    with pytest.raises(ConfigError) as err:
+        PPOConfig.from_dict(table, "scenario.toml [train]")
+    for w in words:
+        assert w in str(err.value)
+    assert "scenario.toml [train]" in str(err.value)
+
+
+def test_config_is_frozen_and_replace_checks() -> None:
+    cfg = PPOConfig()
+    with pytest.raises(Exception):
+        cfg.lr = 1.0  # type: ignore[misc]
+    with pytest.raises(ConfigError):
+        cfg.replace(minibatch_size=10 ** 6)
+
+
+# ------------------------------------------------------------------------------ learning
+def test_ppo_learns_the_toy_edge() -> None:
+    make_env = toy_edge_factory()
+    learner = PPOLearner(PPOConfig.preset("fast", **SMALL))
+    assert isinstance(learner, EdgeLearner)
+    before = evaluate(learner.build_policy(4, 2), make_env, 300)
+    result = learner.train(make_env, 40_000, torch.Generator().manual_seed(0))
+    after = evaluate(result.policy, make_env, 300)
+    assert isinstance(result, TrainResult)
+    assert result.env_steps == 40_960 == result.curve[-1].env_steps
+    assert [p.env_steps for p in result.curve] == list(range(2048, 40_961, 2048))
+    assert all(b.wall_time_s >= a.wall_time_s for a, b in zip(result.curve, result.curve[1:]))
+    assert before.p < 0.1
+    assert after.p >= 0.8 and after.p > before.p + 0.5, (before.p, after.p)
+    # training success rose too
+    rates = [p.success_rate for p in result.curve if p.success_rate is not None]
+    assert max(rates[-3:]) > rates[0] + 0.5
+    # arrival states of the successful episodes lie in the target
+    assert bool(TARGET.contains(after.arrival_states).all())
+
+
+def test_training_is_reproducible_from_the_generator() -> None:
+    make_env = toy_edge_factory()
+    learner = PPOLearner(PPOConfig.preset("fast", **SMALL))
+    runs = [learner.train(make_env, 4096, torch.Generator().manual_seed(7)) for _ in range(2)]
+    for p, q in zip(runs[0].policy.parameters(), runs[1].policy.parameters()):
+        assert torch.equal(p, q)
+    other = learner.train(make_env, 4096, torch.Generator().manual_seed(8))
+    assert not all(torch.equal(p, q) for p, q in
+                   zip(runs[0].policy.parameters(), other.policy.parameters()))
+    # the caller's global RNG is untouched
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    learner.train(make_env, 2048, torch.Generator().manual_seed(7))
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_early_stop_when_the_success_target_is_reached() -> None:
+    # the target contains every state reachable in one step from the start region
+    make_env = toy_edge_factory(target=Box([0.0, 0.0], [4.0, 4.0]))
+    cfg = PPOConfig.preset("fast", **SMALL, early_stop_success=0.95, early_stop_window=100)
+    result = PPOLearner(cfg).train(make_env, 100_000, torch.Generator().manual_seed(0))
+    assert result.stopped_early
+    assert result.env_steps == 2048 and result.curve[-1].success_rate == 1.0
+
+
+# ------------------------------------------------------------------------------ policy
+def test_policy_is_deterministic_at_evaluation_and_weights_round_trip(tmp_path) -> None:
+    learner = PPOLearner(PPOConfig.preset("fast", hidden_sizes=(32, 32)))
+    policy = learner.build_policy(4, 2)
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(torch.randn(p.shape, generator=torch.Generator().manual_seed(1)))
+    obs = torch.randn(50, 4, generator=torch.Generator().manual_seed(2))
+
+    def act(module, mode=ExplorationType.DETERMINISTIC):
+        from tensordict import TensorDict
+        with set_exploration_type(mode), torch.no_grad():
+            return module(TensorDict({"observation": obs}, [50]))["action"]
+
+    a = act(policy)
+    assert a.shape == (50, 2) and bool((a.abs() <= 1).all())
+    assert torch.equal(a, act(policy))
+    assert not torch.equal(act(policy, ExplorationType.RANDOM), act(policy, ExplorationType.RANDOM))
+    path = tmp_path / "edge.pt"
+    save_policy(policy, path)
+    loaded = load_policy(learner, 4, 2, path)
+    assert loaded is not policy
+    assert torch.equal(act(loaded), a)
+    state = torch.load(path, weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in state.values())
+
+
+def test_ppo_learns_a_nine_rooms_edge() -> None:
+    """The real edge env: R00 -> R01 (through one door), horizon 20, the fast preset.
+
+    (Not R00 -> R10: the rooms zero action moves along +x, so an untrained deterministic
+    policy already walks from R00 into R10.)
+    """
+    make_env, start, target = nine_rooms_edge_factory((0, 1), horizon=20)
+    learner = PPOLearner(PPOConfig.preset("fast"))
+    obs_dim, action_dim = env_dims(make_env(1))
+    assert (obs_dim, action_dim) == (4, 2)                 # (x, y, angle, distance)
+    before = evaluate(learner.build_policy(obs_dim, action_dim), make_env, 300)
+    result = learner.train(make_env, 40_000, torch.Generator().manual_seed(0))
+    after = evaluate(result.policy, make_env, 300)
+    assert before.p < 0.1
+    assert after.p >= 0.8 and after.p > before.p + 0.5, (before.p, after.p)
+    assert bool(target.contains(after.arrival_states).all())
+    assert bool(start.contains(after.start_states).all())

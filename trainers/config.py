@@ -1,0 +1,277 @@
+"""Learner configurations: one frozen dataclass per learner, every field documented.
+
+:class:`PPOConfig` is also the scenario file's ``[train]`` table::
+
+    [train]
+    preset = "fast"          # or "paper"; the remaining keys override the preset
+    lr = 1e-3
+    early_stop_success = 0.95
+
+``PPOConfig.from_dict(table, path)`` rejects unknown keys and wrongly typed values with a
+:class:`ConfigError` that names the key and where it came from; ``to_dict()`` inverts it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, Mapping, TypeVar
+
+__all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS"]
+
+C = TypeVar("C", bound="_ConfigBase")
+
+
+class ConfigError(ValueError):
+    """A learner configuration is malformed; the message names the key and its source."""
+
+
+def _check_value(name: str, hint: Any, value: Any, where: str) -> Any:
+    """Coerce ``value`` to the field type ``hint`` (ints to floats, lists to tuples) or raise."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        (hint,) = [a for a in args if a is not type(None)]
+        origin = typing.get_origin(hint)
+    if origin is tuple:
+        (elem, _) = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(f"{where}: '{name}' must be a non-empty list of {elem.__name__}, "
+                              f"got {value!r}")
+        return tuple(_check_value(name, elem, v, where) for v in value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: '{name}' must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: '{name}' must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: '{name}' must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: '{name}' must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config field type {hint!r} for '{name}'")  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class _ConfigBase:
+    """Shared ``from_dict`` / ``to_dict`` / ``preset`` machinery of the learner configs."""
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+    DEFAULT_PRESET: ClassVar[str] = ""
+
+    @classmethod
+    def preset(cls: type[C], name: str, **overrides: Any) -> C:
+        """The named preset, with ``overrides`` applied (checked like :meth:`from_dict`)."""
+        return cls.from_dict({"preset": name, **overrides}, path=f"{cls.__name__}.preset")
+
+    @classmethod
+    def from_dict(cls: type[C], d: Mapping[str, Any], path: str = "[train]") -> C:
+        """Build a config from a mapping (e.g. a TOML table).
+
+        The optional key ``preset`` picks the base values (default: the class's default
+        preset); every other key overrides one field. Unknown keys, unknown presets and
+        wrongly typed values raise :class:`ConfigError` naming the key and ``path``.
+        """
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{path}: expected a table of settings, got {type(d).__name__}")
+        d = dict(d)
+        name = d.pop("preset", cls.DEFAULT_PRESET)
+        if name not in cls.PRESETS:
+            raise ConfigError(f"{path}: unknown preset {name!r}; choose one of "
+                              f"{sorted(cls.PRESETS)}")
+        hints = typing.get_type_hints(cls)
+        known = [f.name for f in fields(cls)]
+        for key in d:
+            if key not in known:
+                raise ConfigError(f"{path}: unknown key {key!r} for {cls.__name__}; known keys: "
+                                  f"preset, {', '.join(known)}")
+        values = {**cls.PRESETS[name], **d}
+        checked = {k: _check_value(k, hints[k], v, path) for k, v in values.items()}
+        try:
+            return cls(**checked)
+        except ConfigError as e:
+            raise ConfigError(f"{path}: {e}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python values (tuples as lists, ``None`` fields left out: TOML has no null).
+
+        ``from_dict(to_dict())`` gives back an equal config.
+        """
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def replace(self: C, **changes: Any) -> C:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def _positive(cfg: Any, *names: str) -> None:
+    for n in names:
+        if not getattr(cfg, n) > 0:
+            raise ConfigError(f"'{n}' must be > 0, got {getattr(cfg, n)!r}")
+
+
+# ---------------------------------------------------------------------------------- PPO
+@dataclass(frozen=True)
+class PPOConfig(_ConfigBase):
+    """Clipped PPO on the batched edge env (CleanRL-style: the field list is the documentation).
+
+    Presets: ``paper`` (the AutoSpec paper's stable-baselines3 settings, one env copy) and
+    ``fast`` (default: hundreds of batched env copies, big minibatches, few epochs — the
+    same learning in far less wall time; see ``benchmarks/bench_ppo.py``).
+    """
+
+    num_envs: int = 256
+    """parallel env copies stepped in one batched call (``make_env(num_envs)``)"""
+    frames_per_batch: int = 2048
+    """env frames collected per PPO update (a multiple of ``num_envs``)"""
+    minibatch_size: int = 512
+    """transitions per gradient step"""
+    num_epochs: int = 4
+    """passes over each collected batch"""
+    lr: float = 1e-3
+    """Adam learning rate (actor and critic)"""
+    anneal_lr: bool = False
+    """decay the learning rate linearly to 0 over the budget"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_epsilon: float = 0.2
+    """PPO ratio clipping"""
+    entropy_coeff: float = 0.0
+    """entropy bonus weight"""
+    critic_coeff: float = 0.5
+    """value-loss weight"""
+    max_grad_norm: float = 0.5
+    """gradient-norm clip"""
+    normalize_advantage: bool = True
+    """standardise advantages per minibatch"""
+    reward_scale: float = 1.0
+    """multiply rewards by this before GAE (keeps value targets O(1) with dense distances)"""
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """hidden layer widths of the actor and the critic MLPs"""
+    activation: str = "tanh"
+    """hidden activation: tanh | relu | elu"""
+    early_stop_success: float | None = None
+    """stop once the training success rate of the last `early_stop_window` episodes reaches
+    this (None: always use the whole budget)"""
+    early_stop_window: int = 500
+    """episodes the early-stop success rate is taken over (it needs that many finished)"""
+    num_threads: int = 1
+    """torch threads while training (0: leave torch's setting); 1 is fastest for small MLPs"""
+    progress_bar: bool = False
+    """show a tqdm progress bar"""
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+    DEFAULT_PRESET: ClassVar[str] = "fast"
+
+    def __post_init__(self) -> None:
+        _positive(self, "num_envs", "frames_per_batch", "minibatch_size", "num_epochs", "lr",
+                  "early_stop_window")
+        if self.frames_per_batch % self.num_envs:
+            raise ConfigError(f"'frames_per_batch' ({self.frames_per_batch}) must be a multiple "
+                              f"of 'num_envs' ({self.num_envs})")
+        if self.minibatch_size > self.frames_per_batch:
+            raise ConfigError(f"'minibatch_size' ({self.minibatch_size}) must not exceed "
+                              f"'frames_per_batch' ({self.frames_per_batch})")
+        if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ConfigError(f"'gamma' and 'gae_lambda' must lie in [0, 1], got "
+                              f"{self.gamma}, {self.gae_lambda}")
+        if self.activation not in _ACTIVATIONS:
+            raise ConfigError(f"'activation' must be one of {sorted(_ACTIVATIONS)}, got "
+                              f"{self.activation!r}")
+        if any(h <= 0 for h in self.hidden_sizes):
+            raise ConfigError(f"'hidden_sizes' must be positive, got {list(self.hidden_sizes)}")
+        if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
+            raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
+                              f"{self.early_stop_success}")
+
+
+_ACTIVATIONS = {"tanh", "relu", "elu"}
+
+PPO_PRESETS: dict[str, dict[str, Any]] = {
+    # stable-baselines3 PPO as used in the paper: one env copy, 2048 steps per update,
+    # minibatch 64, 10 epochs, lr 3e-4, gamma 0.99, two hidden layers of 64.
+    "paper": dict(num_envs=1, frames_per_batch=2048, minibatch_size=64, num_epochs=10,
+                  lr=3e-4, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2, entropy_coeff=0.0,
+                  critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+    # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512.
+    "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
+                 lr=1e-3, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2, entropy_coeff=0.0,
+                 critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+}
+PPOConfig.PRESETS = PPO_PRESETS
+
+
+# ---------------------------------------------------------------------------------- SAC
+@dataclass(frozen=True)
+class SACConfig(_ConfigBase):
+    """Soft actor-critic on the batched edge env (torchrl ``SACLoss``), off-policy."""
+
+    num_envs: int = 64
+    """parallel env copies stepped in one batched call"""
+    frames_per_batch: int = 256
+    """env frames collected between rounds of gradient steps (a multiple of ``num_envs``)"""
+    init_random_frames: int = 2048
+    """frames of uniform random actions before learning starts"""
+    buffer_size: int = 100_000
+    """replay buffer capacity in transitions"""
+    batch_size: int = 256
+    """transitions per gradient step"""
+    utd_ratio: float = 0.125
+    """gradient steps per collected frame"""
+    lr: float = 1e-3
+    """Adam learning rate (actor, critics and temperature)"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.01
+    """target-network soft update rate"""
+    alpha_init: float = 0.2
+    """initial entropy temperature (learned)"""
+    reward_scale: float = 1.0
+    """multiply rewards by this before the loss"""
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """hidden layer widths of the actor and the Q networks"""
+    activation: str = "relu"
+    """hidden activation: tanh | relu | elu"""
+    early_stop_success: float | None = None
+    """stop once the training success rate of the last `early_stop_window` episodes reaches this"""
+    early_stop_window: int = 200
+    """episodes the early-stop success rate is taken over"""
+    num_threads: int = 1
+    """torch threads while training (0: leave torch's setting)"""
+    progress_bar: bool = False
+    """show a tqdm progress bar"""
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+    DEFAULT_PRESET: ClassVar[str] = "default"
+
+    def __post_init__(self) -> None:
+        _positive(self, "num_envs", "frames_per_batch", "buffer_size", "batch_size",
+                  "utd_ratio", "lr", "tau", "alpha_init", "early_stop_window")
+        if self.frames_per_batch % self.num_envs:
+            raise ConfigError(f"'frames_per_batch' ({self.frames_per_batch}) must be a multiple "
+                              f"of 'num_envs' ({self.num_envs})")
+        if self.activation not in _ACTIVATIONS:
+            raise ConfigError(f"'activation' must be one of {sorted(_ACTIVATIONS)}, got "
+                              f"{self.activation!r}")
+
+
+SAC_PRESETS: dict[str, dict[str, Any]] = {"default": {}}
+SACConfig.PRESETS = SAC_PRESETS

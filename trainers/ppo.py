@@ -1,0 +1,185 @@
+"""Clipped PPO for one edge task, built from TorchRL parts.
+
+``ProbabilisticActor`` (TanhNormal on ``[-1, 1]^A``) + ``ValueOperator``, ``GAE``,
+``ClipPPOLoss``, a ``Collector`` over the batched edge env and a ``ReplayBuffer`` with
+``SamplerWithoutReplacement`` for the minibatch epochs. The update loop is
+:meth:`PPOLearner.train`; the configuration (and its presets) is :class:`PPOConfig`.
+
+Example::
+
+    learner = PPOLearner(PPOConfig.preset("fast"))
+    result = learner.train(make_env, budget=200_000, generator=torch.Generator().manual_seed(0))
+    result.policy        # TensorDictModule "observation" -> "action"
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from .config import PPOConfig
+from .protocol import CurvePoint, MakeEnv, TrainResult, draw_seed, env_dims, torch_threads
+
+__all__ = ["PPOLearner", "make_actor", "make_value", "SuccessTracker", "ACTIVATIONS"]
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64, 64),
+               activation: str = "tanh") -> ProbabilisticActor:
+    """A TanhNormal policy on ``[-1, 1]^action_dim`` reading ``"observation"``.
+
+    Writes ``"loc"``, ``"scale"``, ``"action"`` and ``"action_log_prob"``. Samples under
+    ExplorationType.RANDOM, returns ``tanh(loc)`` under DETERMINISTIC. The last layer starts
+    near zero (mean action ~0, scale ~1), as in CleanRL.
+    """
+    net = MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=list(hidden_sizes),
+              activation_class=ACTIVATIONS[activation])
+    with torch.no_grad():
+        net[-1].weight.mul_(0.01)
+        net[-1].bias.zero_()
+    module = TensorDictModule(nn.Sequential(net, NormalParamExtractor()),
+                              in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
+                              distribution_class=TanhNormal,
+                              distribution_kwargs={"low": -1.0, "high": 1.0},
+                              return_log_prob=True)
+
+
+def make_value(obs_dim: int, hidden_sizes: Sequence[int] = (64, 64),
+               activation: str = "tanh") -> ValueOperator:
+    """A state-value network ``"observation"`` -> ``"state_value"``."""
+    net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes),
+              activation_class=ACTIVATIONS[activation])
+    return ValueOperator(net, in_keys=["observation"])
+
+
+class SuccessTracker:
+    """Per-batch and rolling success rates of finished training episodes (no Python loops)."""
+
+    def __init__(self, window: int) -> None:
+        self.window = window
+        self.recent = torch.zeros(0, dtype=torch.bool)
+
+    def update(self, data: TensorDictBase) -> tuple[float | None, int]:
+        """Record the episodes that finished in ``data``; returns (their success rate, count)."""
+        done = data["next", "done"].reshape(-1)
+        outcomes = data["next", "success"].reshape(-1)[done]
+        self.recent = torch.cat([self.recent, outcomes])[-self.window:]
+        n = int(outcomes.numel())
+        return (float(outcomes.float().mean()) if n else None), n
+
+    def reached(self, target: float | None) -> bool:
+        """True when a full window of recent episodes has a success rate >= ``target``."""
+        return (target is not None and self.recent.numel() >= self.window
+                and float(self.recent.float().mean()) >= target)
+
+
+class PPOLearner:
+    """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with clipped PPO."""
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        self.config = config or PPOConfig.preset("fast")
+
+    def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
+        """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
+        return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation)
+
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+        """Run PPO on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
+
+        Stops early when ``config.early_stop_success`` is set and the success rate over the
+        last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
+        seeded from ``generator`` inside ``fork_rng``, so the caller's RNG state is untouched.
+        """
+        with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
+            torch.manual_seed(draw_seed(generator))
+            return self._train(make_env, budget, generator)
+
+    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+        cfg, t0 = self.config, time.perf_counter()
+        env = make_env(cfg.num_envs)
+        env.set_seed(draw_seed(generator))
+        obs_dim, action_dim = env_dims(env)
+        actor = self.build_policy(obs_dim, action_dim)
+        critic = make_value(obs_dim, cfg.hidden_sizes, cfg.activation)
+        gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+        loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon,
+                              entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff,
+                              critic_coeff=cfg.critic_coeff, loss_critic_type="smooth_l1",
+                              normalize_advantage=cfg.normalize_advantage)
+        optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch),
+                              sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch_size)
+        n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
+        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
+                              total_frames=n_batches * cfg.frames_per_batch,
+                              auto_register_policy_transforms=False)
+        tracker, curve = SuccessTracker(cfg.early_stop_window), []
+        env_steps, stopped, losses = 0, False, {}
+        bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
+        for i, data in enumerate(collector):                # data: [num_envs, T]
+            env_steps += data.numel()
+            rate, finished = tracker.update(data)
+            curve.append(CurvePoint(env_steps, time.perf_counter() - t0, rate, finished))
+            _tick(bar, data.numel(), rate)
+            if tracker.reached(cfg.early_stop_success):
+                stopped = True
+                break
+            if cfg.anneal_lr:
+                for group in optim.param_groups:
+                    group["lr"] = cfg.lr * (1.0 - i / n_batches)
+            data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
+            with torch.no_grad():
+                gae(data)                                   # "advantage", "value_target"
+            buffer.extend(data.reshape(-1))
+            for _ in range(cfg.num_epochs):
+                for batch in buffer:                        # one pass without replacement
+                    losses = _gradient_step(loss_fn, optim, batch, cfg.max_grad_norm)
+        collector.shutdown()
+        if bar is not None:
+            bar.close()
+        return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
+                           wall_time_s=time.perf_counter() - t0, stopped_early=stopped,
+                           info={"learner": "ppo", "updates": len(curve) - int(stopped),
+                                 "last_losses": losses, "config": cfg.to_dict()})
+
+
+def _gradient_step(loss_fn: ClipPPOLoss, optim: torch.optim.Optimizer, batch: TensorDictBase,
+                   max_grad_norm: float) -> dict[str, float]:
+    """One clipped-PPO gradient step on a minibatch; returns the loss terms."""
+    loss = loss_fn(batch)
+    total = loss["loss_objective"] + loss["loss_critic"]
+    if "loss_entropy" in loss.keys():
+        total = total + loss["loss_entropy"]
+    optim.zero_grad()
+    total.backward()
+    nn.utils.clip_grad_norm_(loss_fn.parameters(), max_grad_norm)
+    optim.step()
+    return {k: float(v.detach()) for k, v in loss.items() if k.startswith("loss_")}
+
+
+def _progress(enabled: bool, total: int):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+    return tqdm(total=total, unit="frames", desc="edge")
+
+
+def _tick(bar, frames: int, rate: float | None) -> None:
+    if bar is not None:
+        bar.update(frames)
+        if rate is not None:
+            bar.set_postfix(success=f"{rate:.2f}")

@@ -1,0 +1,137 @@
+"""The contract between the search and a policy learner.
+
+The search learns one policy per abstract-graph edge. It does not care how: anything with a
+``train`` method of the shape below plugs in (:class:`~autospec.trainers.ppo.PPOLearner` and
+:class:`~autospec.trainers.sac.SACLearner` are two). A user with their own TorchRL stack
+writes a class like::
+
+    class MyLearner:
+        def train(self, make_env, budget, generator) -> TrainResult:
+            env = make_env(64)                       # the edge env, 64 parallel copies
+            env.set_seed(int(torch.randint(2**31 - 1, (), generator=generator)))
+            ...                                      # learn for at most ~budget env frames
+            return TrainResult(policy, curve, env_steps)
+
+        def build_policy(self, obs_dim, action_dim) -> TensorDictModule: ...
+
+Conventions every learner follows:
+
+* ``make_env(num_envs)`` builds the edge env (a TorchRL ``EnvBase``) with ``num_envs``
+  parallel copies: keys ``"observation"`` (agent input), ``"state"``, ``"action"`` in
+  ``[-1, 1]^A``, ``"reward"``, ``"done"``/``"terminated"``/``"truncated"`` and the bool flags
+  ``("next", "success")``, ``("next", "violated")``.
+* ``budget`` is in env frames (one frame = one copy stepped once). A learner may stop early
+  and may round up to a whole batch; it reports what it used in ``TrainResult.env_steps``.
+* All randomness comes from ``generator``: seed torch (inside ``torch.random.fork_rng``)
+  and the env (``env.set_seed``) from draws of it, so equal generators give equal results.
+* The returned policy maps ``"observation" -> "action"`` on any batch, samples when the
+  exploration type is RANDOM and is deterministic under
+  ``set_exploration_type(ExplorationType.DETERMINISTIC)`` (evaluation).
+* Weights travel as a ``state_dict``: ``save_policy`` writes one, ``load_policy`` rebuilds
+  the module with ``learner.build_policy(obs_dim, action_dim)`` and loads it with
+  ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator, Protocol, runtime_checkable
+
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.envs import EnvBase
+
+__all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "save_policy", "load_policy",
+           "env_dims", "draw_seed", "torch_threads"]
+
+MakeEnv = Callable[[int], EnvBase]
+"""``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    """One point of a learning curve, taken after a collected batch."""
+
+    env_steps: int
+    """env frames simulated so far (all copies, including this batch)"""
+    wall_time_s: float
+    """seconds since ``train`` began"""
+    success_rate: float | None
+    """success rate of the training episodes that finished in this batch (None: none did)"""
+    episodes: int
+    """training episodes that finished in this batch"""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {"env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
+                "success_rate": self.success_rate, "episodes": self.episodes}
+
+
+@dataclass
+class TrainResult:
+    """What a learner hands back for one edge."""
+
+    policy: TensorDictModule
+    """maps ``"observation"`` -> ``"action"``; deterministic under ExplorationType.DETERMINISTIC"""
+    curve: list[CurvePoint] = field(default_factory=list)
+    """learning curve, one point per collected batch"""
+    env_steps: int = 0
+    """every env frame simulated while training"""
+    wall_time_s: float = 0.0
+    """seconds spent in ``train``"""
+    stopped_early: bool = False
+    """True when the early-stop success target was reached before the budget ran out"""
+    info: dict[str, Any] = field(default_factory=dict)
+    """learner-specific extras (e.g. last losses), JSON-ready"""
+
+
+@runtime_checkable
+class EdgeLearner(Protocol):
+    """Anything that learns an edge policy from an env factory, a frame budget and a generator."""
+
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+        """Learn a policy for the edge env built by ``make_env``, using about ``budget`` frames."""
+        ...
+
+    def build_policy(self, obs_dim: int, action_dim: int) -> TensorDictModule:
+        """A fresh (untrained) policy module of the architecture ``train`` returns."""
+        ...
+
+
+def env_dims(env: EnvBase) -> tuple[int, int]:
+    """``(obs_dim, action_dim)`` of an edge env (last dims of ``"observation"`` and the action)."""
+    return int(env.observation_spec["observation"].shape[-1]), int(env.action_spec.shape[-1])
+
+
+def draw_seed(generator: torch.Generator) -> int:
+    """A 31-bit seed drawn from ``generator`` (for torch, an env, a sampler)."""
+    return int(torch.randint(2**31 - 1, (), generator=generator))
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``torch.set_num_threads(n)`` and restore the old value (``n <= 0``:
+    leave it). Small batched MLPs are fastest on one thread; on a busy 2-core machine two
+    threads can be 40x slower (thread hand-off), see ``TORCHRL_NOTES.md``."""
+    old = torch.get_num_threads()
+    if n > 0:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def save_policy(policy: torch.nn.Module, path: str | os.PathLike) -> None:
+    """Write the policy's ``state_dict`` (tensors only, loadable with ``weights_only=True``)."""
+    torch.save(policy.state_dict(), path)
+
+
+def load_policy(learner: EdgeLearner, obs_dim: int, action_dim: int,
+                path: str | os.PathLike) -> TensorDictModule:
+    """Rebuild ``learner``'s policy architecture and load the weights saved at ``path``."""
+    policy = learner.build_policy(obs_dim, action_dim)
+    policy.load_state_dict(torch.load(path, weights_only=True))
+    return policy

@@ -1,0 +1,104 @@
+"""Soft actor-critic for one edge task: a second learner of the same protocol as PPO.
+
+torchrl's ``SACLoss`` (two Q networks, learned temperature, no state-value net), ``SoftUpdate``
+targets, a ``Collector`` over the batched edge env (uniform random actions for the first
+``init_random_frames``) and a ``ReplayBuffer`` over ``LazyTensorStorage``. The policy is the
+same TanhNormal actor as PPO's (:func:`~autospec.trainers.ppo.make_actor`), so weights,
+evaluation and composition work the same way.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import torch
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from .config import SACConfig
+from .ppo import ACTIVATIONS, SuccessTracker, _progress, _tick, make_actor
+from .protocol import CurvePoint, MakeEnv, TrainResult, draw_seed, env_dims, torch_threads
+
+__all__ = ["SACLearner", "make_qvalue"]
+
+
+def make_qvalue(obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...] = (64, 64),
+                activation: str = "relu") -> ValueOperator:
+    """``("observation", "action")`` -> ``"state_action_value"``."""
+    net = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=list(hidden_sizes),
+              activation_class=ACTIVATIONS[activation])
+    return ValueOperator(net, in_keys=["observation", "action"])
+
+
+class SACLearner:
+    """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with SAC."""
+
+    def __init__(self, config: SACConfig | None = None) -> None:
+        self.config = config or SACConfig()
+
+    def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
+        """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
+        return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation)
+
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+        """Run SAC on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
+
+        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``.
+        """
+        with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
+            torch.manual_seed(draw_seed(generator))
+            return self._train(make_env, budget, generator)
+
+    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+        cfg, t0 = self.config, time.perf_counter()
+        env = make_env(cfg.num_envs)
+        env.set_seed(draw_seed(generator))
+        obs_dim, action_dim = env_dims(env)
+        actor = self.build_policy(obs_dim, action_dim)
+        qvalue = make_qvalue(obs_dim, action_dim, cfg.hidden_sizes, cfg.activation)
+        loss_fn = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2",
+                          alpha_init=cfg.alpha_init, target_entropy=-float(action_dim))
+        loss_fn.make_value_estimator(gamma=cfg.gamma)
+        target_update = SoftUpdate(loss_fn, tau=cfg.tau)
+        optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+        n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
+        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
+                              total_frames=n_batches * cfg.frames_per_batch,
+                              init_random_frames=cfg.init_random_frames,
+                              auto_register_policy_transforms=False)
+        grad_steps = max(1, round(cfg.utd_ratio * cfg.frames_per_batch))
+        tracker, curve = SuccessTracker(cfg.early_stop_window), []
+        env_steps, stopped, losses = 0, False, {}
+        bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
+        for data in collector:
+            env_steps += data.numel()
+            rate, finished = tracker.update(data)
+            curve.append(CurvePoint(env_steps, time.perf_counter() - t0, rate, finished))
+            _tick(bar, data.numel(), rate)
+            if tracker.reached(cfg.early_stop_success):
+                stopped = True
+                break
+            data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
+            buffer.extend(data.reshape(-1))
+            if env_steps < cfg.init_random_frames:
+                continue
+            for _ in range(grad_steps):
+                loss = loss_fn(buffer.sample())
+                total = loss["loss_actor"] + loss["loss_qvalue"] + loss["loss_alpha"]
+                optim.zero_grad()
+                total.backward()
+                optim.step()
+                target_update.step()
+            losses = {k: float(v.detach()) for k, v in loss.items() if k.startswith("loss_")}
+        collector.shutdown()
+        if bar is not None:
+            bar.close()
+        return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
+                           wall_time_s=time.perf_counter() - t0, stopped_early=stopped,
+                           info={"learner": "sac", "last_losses": losses,
+                                 "config": cfg.to_dict()})
