@@ -35,17 +35,17 @@ resets and ``env.rollout``.
 
 Shaped reward (per step, on the new state ``s_{t+1}``; :class:`MonitorReward`)::
 
-    r_t =  progress_bonus  * (P(t+1) - P(t))
-         + dense_weight    * max_{e pending} clip(ρ_{β(target e)}(s_{t+1}), -dense_clip, 0) / dense_clip
-         - violation_penalty * [violated at t+1]
+    r_t =  progress_bonus * (P(t+1) - P(t))
+         + dense_weight * max_{e pending} clip(ρ_{β(target e)}(s_{t+1}), -c, 0) / c
+         - violation_penalty * [violated at t+1]                       (c = dense_clip)
 
 * ``P(t) = max_{v reached} frac(v)`` is the furthest stage reached, as a fraction of the task:
   ``frac(v) = depth(v) / (depth(v) + dist(v))`` with ``depth`` the longest path from the source
   to ``v`` and ``dist`` the fewest edges from ``v`` to a final vertex (``frac = 1`` on finals,
   ``0`` on the source and on vertices that cannot reach a final). ``P`` never decreases, so a
   successful episode collects exactly ``progress_bonus`` in stage bonuses whatever its path.
-* "pending" edges are the alive edges whose target has not been reached yet (an edge stays
-  alive after its target is reached; its target must not keep attracting the agent). With no
+* "pending" edges are the useful alive edges whose target has not been reached yet (an edge
+  stays alive after its target is reached; its target must not keep attracting the agent). With no
   pending edge the dense term is 0. Each step it lies in ``[-dense_weight, 0]``.
 * :func:`make_task_env` defaults (:func:`default_reward`) ``dense_weight`` to ``0.5 / horizon``:
   a whole episode's dense penalty is at most 0.5, below the violation penalty (1.0), so ending
@@ -280,7 +280,7 @@ class GraphMonitor:
         return memory[..., self.num_vertices:]
 
     def success(self, memory: torch.Tensor) -> torch.Tensor:
-        """``[...]``: a final vertex has been reached (the trajectory so far satisfies the graph)."""
+        """``[...]``: a final vertex was reached (the trajectory so far satisfies the graph)."""
         return self.reached(memory)[..., self.finals].any(-1)
 
     def violated(self, memory: torch.Tensor) -> torch.Tensor:
@@ -289,7 +289,7 @@ class GraphMonitor:
         return ~self.success(memory) & ~alive.any(-1)
 
     def progress(self, memory: torch.Tensor) -> torch.Tensor:
-        """``[...]`` float: the furthest stage reached, ``max_{v reached} frac(v)`` in ``[0, 1]``."""
+        """``[...]`` float: the furthest stage reached, ``max_{v reached} frac(v)``, in [0, 1]."""
         frac = self.stage_fraction.to(memory.device)
         return (self.reached(memory).to(frac.dtype) * frac).amax(-1)
 
@@ -346,7 +346,7 @@ class GraphMonitor:
         return self.advance(memory, self.robustness(state))
 
     def run(self, states: torch.Tensor) -> torch.Tensor:
-        """Memories ``[B, T, V + E]`` after each prefix of ``states`` ``[B, T, D]`` (offline use)."""
+        """Memories ``[B, T, V + E]`` after each prefix of ``states`` ``[B, T, D]`` (offline)."""
         mem = self.init(states[:, 0])
         out = [mem]
         for t in range(1, states.shape[1]):
@@ -365,7 +365,8 @@ class MonitorReward:
     dense_weight: float = 0.005
     """weight of the dense term; each step's dense term lies in ``[-dense_weight, 0]``"""
     dense_clip: float = 10.0
-    """robustness (distance) beyond which the dense term saturates"""
+    """distance beyond which the dense term saturates (:func:`default_reward` uses the
+    diagonal of the state space, so that it never does inside the world)"""
     violation_penalty: float = 1.0
     """subtracted on the step the specification becomes unsatisfiable"""
 
@@ -437,7 +438,7 @@ class SpecMonitor(Transform):
         if violated is None:
             violated = m.violated(new)
         bonus = m.progress(new).sub_(m.progress(old)).mul_(w.progress_bonus)
-        pending = m.alive(new) & ~m.reached(new)[:, m.edge_target]
+        pending = m.alive(new) & ~m.reached(new)[:, m.edge_target] & m.useful_edge
         target_rob = rob[:, m.edge_target_region].clamp(-w.dense_clip, 0.0)
         dense = target_rob.masked_fill(~pending, -math.inf).amax(-1)
         dense = dense.masked_fill(~pending.any(-1), 0.0)
