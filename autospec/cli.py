@@ -99,6 +99,38 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from autospec.specs import SpecError
+    from autospec.sweep import SweepError, parse_seeds, parse_variants, run_sweep
+
+    try:
+        seeds = parse_seeds(args.seeds)
+        variants = parse_variants(args.variants)
+        outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,
+                            address=args.address, workers=args.workers, out_dir=Path(args.out),
+                            resume=args.resume, plots=not args.no_plots)
+    except (ValueError, SpecError, SweepError) as e:
+        print(f"autospec sweep: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"autospec sweep: interrupted; the state is saved in {args.out}; continue with "
+              f"--resume", file=sys.stderr)
+        return 130
+    print((outcome.out_dir / "summary.md").read_text(), end="")
+    print(f"wrote {outcome.out_dir / 'trials.csv'}, summary.csv, summary.md, sweep.json")
+    for paths in outcome.plots.values():
+        for p in paths:
+            print(f"wrote {p}")
+    for w in outcome.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if outcome.failed:
+        print(f"autospec sweep: {len(outcome.failed)} trial(s) failed: "
+              f"{', '.join(t.id for t in outcome.failed)} (errors in trials.csv and sweep.json; "
+              f"--resume retries them)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     names = args.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
@@ -150,6 +182,33 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("dirs", nargs="+", help="run folders (each with result.json)")
     plot.add_argument("--out", default="runs/plots")
     plot.set_defaults(func=_cmd_plot)
+
+    sweep = sub.add_parser(
+        "sweep", help="run scenarios x variants x seeds in parallel (local processes or Ray)",
+        description="Run every (scenario, variant, seed) trial into OUT/<scenario>/<variant>-"
+                    "seed<N>/ and aggregate them into OUT/trials.csv, summary.csv, summary.md, "
+                    "sweep.json and OUT/plots/. A trial that fails is retried once; --resume "
+                    "continues an interrupted sweep without rerunning finished trials.")
+    sweep.add_argument("scenarios", nargs="+", metavar="SCENARIO",
+                       help="scenario files, shipped scenario names, or 'default'")
+    sweep.add_argument("--seeds", default="0", help="seeds: '0-4', '0,2,5' or mixes (default 0)")
+    sweep.add_argument("--variants", default="autospec",
+                       help="comma-separated: autospec (refine), dirl (no refine), monolithic "
+                            "(baseline); default autospec")
+    sweep.add_argument("--backend", choices=["local", "ray", "serial"], default="local",
+                       help="local: process pool on this machine (default); ray: one Ray task "
+                            "per trial; serial: one by one in this process")
+    sweep.add_argument("--address", default=None,
+                       help="Ray cluster address (ray backend; default RAY_ADDRESS, else a new "
+                            "local cluster)")
+    sweep.add_argument("--workers", type=int, default=None,
+                       help="parallel trials (local: at most the CPU count, default all CPUs; "
+                            "ray: CPUs of the local cluster / tasks in flight)")
+    sweep.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
+    sweep.add_argument("--resume", action="store_true",
+                       help="continue the sweep in --out; finished trials are not rerun")
+    sweep.add_argument("--no-plots", action="store_true", help="skip the comparison plots")
+    sweep.set_defaults(func=_cmd_sweep)
 
     bench = sub.add_parser("bench", help="speed benchmarks (print a table, save JSON)")
     bench.add_argument("names", nargs="*", help=f"which ones (default all): {list(BENCHMARKS)}")

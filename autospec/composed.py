@@ -98,6 +98,9 @@ class ComposedResult:
     """``[n, T + 1, D]`` trajectories (start state first)"""
     success: torch.Tensor
     """``[n]`` bool: satisfies the original specification"""
+    mask: torch.Tensor
+    """``[n, T + 1]`` bool: states up to the one where the path was completed (for pictures;
+    the semantics only look at prefixes, so later states never change a verdict)"""
 
     def summary(self) -> dict:
         return {"success_probability": self.success_probability,
@@ -137,5 +140,7 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
     ok = spec_satisfies(original, states)
     on_path = graph_satisfies(graph, states, path=path)
     k = int(ok.sum())
+    finished = torch.cat([rollout["stage"], rollout["stage"][:, -1:]], dim=1) >= len(stages)
+    mask = (finished.long().cumsum(1) - finished.long()) == 0
     return ComposedResult(k / n, wilson_interval(k, n), n, int(rollout.numel()),
-                          int(on_path.sum()), int((on_path & ~ok).sum()), states, ok)
+                          int(on_path.sum()), int((on_path & ~ok).sum()), states, ok, mask)

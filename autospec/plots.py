@@ -47,7 +47,8 @@ def _progress_axes(ax: Any, result: dict[str, Any], curves: dict[str, Any], labe
 
 
 def _world_panel(world: Any, scenario: "Scenario", graph: AbstractGraph | None,
-                 states: Any = None, success: Any = None, title: str = "") -> Any:
+                 states: Any = None, success: Any = None, title: str = "",
+                 mask: Any = None) -> Any:
     original = {n: r for n, r in scenario.regions.items()}
     refined = {}
     if graph is not None:
@@ -65,8 +66,9 @@ def _world_panel(world: Any, scenario: "Scenario", graph: AbstractGraph | None,
                 old = None
             if old is not None and e.safety != old:
                 refined[f"safe {e.source}->{e.target}"] = e.safety
+    extra = {} if mask is None else {"mask": mask}
     return world.draw(regions=original, refined=refined, trajectories=states, success=success,
-                      title=title)
+                      title=title, **extra)
 
 
 def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
@@ -100,8 +102,9 @@ def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
     if world.draw is not None:
         states = outcome.composed.states[:80] if outcome.composed is not None else None
         success = outcome.composed.success[:80] if outcome.composed is not None else None
+        mask = outcome.composed.mask[:80] if outcome.composed is not None else None
         fig = _world_panel(world, scenario, outcome.graph, states, success,
-                           f"{scenario.name}: success {result['success_probability']:.2f}")
+                           f"{scenario.name}: success {result['success_probability']:.2f}", mask)
         paths["layout"] = out / "layout.png"
         fig.savefig(paths["layout"], dpi=110, bbox_inches="tight")
         plt.close(fig)

@@ -89,3 +89,27 @@ def test_killed_run_resumes_from_its_last_edge(tmp_path):
     assert res["path"] == ["start", "B", "C"]
     assert res["success_probability"] >= 0.7
     assert read_json(out / "result.json")["scenario"] == "tiny"
+
+
+def test_refinement_turns_a_failing_task_into_a_passing_one(tmp_path):
+    """or_refine's layout: every original path has a zero-probability edge; OrRefine's detour
+    through a copy of MID2 makes the task learnable, and the result is sound."""
+    from autospec.scenario import load_scenario, scenario_dir
+
+    text = (scenario_dir() / "or_refine.toml").read_text()
+    text = text.replace("edge_budget = 60000", "edge_budget = 30000")
+    text = text.replace("eval_episodes = 500", "eval_episodes = 200")
+    text = text.replace("final_episodes = 500", "final_episodes = 200")
+    text = text.replace('preset = "fast"', 'preset = "fast"\nnum_envs = 128\nframes_per_batch = 2048'
+                        '\nminibatch_size = 512')
+    scenario = parse_scenario(text, "or_refine.toml")
+    assert load_scenario("or_refine").formula == scenario.formula
+    res = run_scenario(scenario, seed=0, out_dir=tmp_path, log=lambda s: None).result
+    edges = {(e["source"], e["target"]): e["success_probability"] for e in res["edges"]}
+    assert edges[("MID1", "GOAL")] == 0.0 and edges[("start", "MID2")] == 0.0
+    accepted = [r for r in res["refinements"] if r["accepted"]]
+    assert [r["operator"] for r in accepted] == ["or"]
+    assert res["path"][-1] == "GOAL" and "MID2_or" in res["path"]
+    assert res["success_probability"] >= 0.8
+    assert res["soundness"]["violations"] == 0 and res["soundness"]["containments_ok"]
+    assert res["soundness"]["checked_trajectories"] > 0

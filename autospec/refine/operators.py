@@ -502,7 +502,9 @@ def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
               options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """OrRefine (Alg. 7), applied to copies of the other parents.
 
-    For each other parent ``u_i`` of ``u'`` (edge ``e_i = u_i -> u'``) it adds a vertex
+    For each other parent ``u_i`` of ``u'`` (edge ``e_i = u_i -> u'``, or ``u_i -> w`` for a
+    *twin* ``w`` of ``u'``: a vertex with the same region, as ``(a; g) or (b; g)`` compiles ``g``
+    twice) it adds a vertex
     ``c_i = fresh_name(f"{u_i}_or")`` with ``β(c_i) = β(u_i)``, the edge ``u -> c_i`` with
     safety ``β(e)`` and the edge ``c_i -> u'`` with safety ``β(e) ∩ β(e_i)``. The paper
     tightens ``e_i`` itself; tightening a copy leaves the original branch ``... -> u_i -> u'``
@@ -517,9 +519,15 @@ def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     opts = _options(options, overrides)
     e = _prepare(graph, edge, rollouts)
     u, v = e.key
-    parents = [x for x in graph.in_edges(v) if x.source != u]
+    # A specification like (a; g) or (b; g) compiles g twice: a vertex with the same region
+    # as u' is a twin of it, and its parents count as parents of u' (the detour ends at u').
+    twins = {w.name for w in graph.vertices
+             if w.name != v and w.name != graph.source and w.region == graph.vertex(v).region}
+    parents = [x for x in graph.edges
+               if (x.target == v or x.target in twins) and x.source != u]
     ev: dict[str, Any] = {"rollouts": rollouts.n, "successes": rollouts.n_success,
-                          "other_parents": [x.source for x in parents]}
+                          "other_parents": [x.source for x in parents],
+                          "twins_of_target": sorted(twins)}
     skipped: dict[str, str] = {}
     if opts.or_parents is not None:
         known = {x.source for x in parents}
