@@ -1,24 +1,26 @@
-"""``autospec demo``: the embedded default scenario, end to end."""
+"""``autospec demo``: a small real AutoSpec run of the embedded default scenario."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from autospec.envs.suites import load_suite
-from autospec.specs.graph import compile_graph
-from autospec.specs.text import to_text
+from autospec.plots import run_figures
+from autospec.report import print_summary
+from autospec.run import run_scenario
+from autospec.scenario import load_scenario
 
 
 def run_demo(out: Path) -> int:
-    """Compile the default specification, print its abstract graph and save a drawing."""
-    spec, _ = load_suite("9rooms", 5)
-    graph = compile_graph(spec)
-    out.mkdir(parents=True, exist_ok=True)
-    print(f"specification: {to_text(spec)}")
-    print(f"abstract graph: {len(graph.vertices)} vertices, {len(graph.edges)} edges, "
-          f"finals {list(graph.finals)}")
-    print(graph.to_mermaid())
-    (out / "graph.json").write_text(graph.to_json())
-    graph.draw(title=to_text(spec)).savefig(out / "graph.png", dpi=120)
-    print(f"wrote {out / 'graph.json'} and {out / 'graph.png'}")
+    """Run AutoSpec on the default scenario in ``out`` and print the summary.
+
+    A second demo in the same folder resumes the first: learned edges are reloaded, not
+    relearned.
+    """
+    scenario = load_scenario("default")
+    print(f"AutoSpec demo: {scenario.description}")
+    print(f"specification: {scenario.formula}\n")
+    outcome = run_scenario(scenario, seed=0, out_dir=out, resume=True)
+    figures = run_figures(outcome, scenario)
+    print()
+    print_summary(outcome.result, out, figures)
     return 0

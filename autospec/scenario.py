@@ -50,35 +50,41 @@ __all__ = ["Scenario", "load_scenario", "parse_scenario", "DEFAULT_SCENARIO", "s
 ENV_KINDS = ("rooms", "gridworld100", "point3d", "panda")
 
 DEFAULT_SCENARIO = """\
-# The embedded default scenario (``autospec demo``): DiRL's 9 rooms, where the goal room is
-# reached through one of two corridors; small budgets so that it runs in about a minute.
-name = "demo_nine_rooms"
-description = "(achieve R20 ensuring !R10) or achieve R02, then achieve R22 (DiRL 9-rooms spec 5)"
+# The embedded default scenario (``autospec demo``): two branches, MID1 then GOAL or MID2
+# then GOAL, and one room of reach per edge. Every original path has a zero-probability edge,
+# so plain DiRL fails; OrRefine adds MID1 -> MID2' -> GOAL and AutoSpec succeeds (about a
+# minute on two cores). The same task as benchmarks/scenarios/or_refine.toml.
+name = "demo"
+description = "(achieve MID1; achieve GOAL) or (achieve MID2; achieve GOAL), 9 rooms"
 
 [env]
 kind = "rooms"
-layout = "nine_rooms"
-start = "R00"
-edge_horizon = 40     # DiRL used 20 with longer steps; ours are <= 1 unit and rooms are 10 apart
-task_horizon = 150
+rows = 3
+cols = 3
+blocked = [[[1, 0], [1, 1]], [[0, 1], [0, 2]], [[0, 2], [1, 2]], [[1, 1], [2, 1]]]
+start = "START"
+edge_horizon = 15
+task_horizon = 60
 
 [regions]
-R00 = { centre = [0, 0] }
-R10 = { centre = [1, 0] }
-R20 = { centre = [2, 0] }
-R02 = { centre = [0, 2] }
-R22 = { centre = [2, 2] }
+START = { centre = [0, 0] }
+MID1 = { centre = [0, 1] }
+MID2 = { centre = [1, 1] }
+GOAL = { centre = [1, 2] }
 
 [spec]
-formula = "((achieve R20 ensuring !R10) or achieve R02); achieve R22"
+formula = "(achieve MID1; achieve GOAL) or (achieve MID2; achieve GOAL)"
 
 [search]
-edge_budget = 150000
+edge_budget = 40000
 eval_episodes = 500
 final_episodes = 500
 
 [train]
 preset = "fast"
+num_envs = 128
+frames_per_batch = 2048
+minibatch_size = 512
 early_stop_success = 0.95
 """
 
@@ -286,5 +292,5 @@ def load_scenario(name_or_path: str, seed: int = 0) -> Scenario:
     path = find_scenario(name_or_path)
     if path is None:
         return parse_scenario(DEFAULT_SCENARIO, "<default scenario>",
-                              default_name="demo_nine_rooms", seed=seed)
+                              default_name="demo", seed=seed)
     return parse_scenario(path.read_text(), str(path), default_name=path.stem, seed=seed)

@@ -50,6 +50,12 @@ class SearchConfig:
     """accepted refinements per run, at most"""
     avoid_k: int = 2
     """AvoidRefine: how many last states of each violating rollout form the avoid hull"""
+    hull_margin: float = 0.05
+    """refinement hulls grow by this fraction of the rollouts' extent (sound: they are
+    intersected with, or removed from, the original region; tight hulls make poor targets)"""
+    min_improvement: float = 0.05
+    """when no candidate reaches the threshold, keep the best only if it beats the unrefined
+    edge by this much (smaller gains are evaluation noise)"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
@@ -231,7 +237,8 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        for cand in candidates(graph, edge.key, rollouts, RefineOptions(k=self.config.avoid_k)):
+        for cand in candidates(graph, edge.key, rollouts, RefineOptions(k=self.config.avoid_k,
+                                                             margin=self.config.hull_margin)):
             rec = cand.record.to_dict()
             if cand.graph is None:
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
@@ -260,7 +267,8 @@ class Search:
             if score >= self.config.threshold:
                 attempt.accepted = True
                 return cand.graph
-            if score > baseline and (best is None or (best.score or 0) < score):
+            if score >= baseline + self.config.min_improvement and \
+                    (best is None or (best.score or 0) < score):
                 best = attempt
         if best is not None:
             best.accepted = True

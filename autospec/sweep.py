@@ -940,6 +940,7 @@ def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, Scenari
     total = len(todo)
     finished = 0
     backend = _make_backend(backend_name, address, workers, len(todo), log)
+    state.session["capacity"] = backend.capacity
     if backend_name != "serial":
         log(f"{backend_name} backend: up to {backend.capacity} trial(s) at once")
 

@@ -42,7 +42,7 @@ def test_good_scenario_parses():
 
 def test_default_scenario_parses():
     sc = load_scenario("default")
-    assert sc.name == "demo_nine_rooms" and len(sc.graph.edges) == 4
+    assert sc.name == "demo" and len(sc.graph.edges) == 4
     assert parse_scenario(DEFAULT_SCENARIO).formula == sc.formula
 
 
