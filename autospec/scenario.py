@@ -76,15 +76,12 @@ GOAL = { centre = [1, 2] }
 formula = "(achieve MID1; achieve GOAL) or (achieve MID2; achieve GOAL)"
 
 [search]
-edge_budget = 40000
+edge_budget = 60000
 eval_episodes = 500
 final_episodes = 500
 
 [train]
 preset = "fast"
-num_envs = 128
-frames_per_batch = 2048
-minibatch_size = 512
 early_stop_success = 0.95
 """
 
