@@ -70,3 +70,13 @@ def test_bad_scenarios_name_file_key_and_problem(change, message):
 def test_unknown_scenario_name_lists_shipped_ones():
     with pytest.raises(SpecError, match="no scenario file 'nope'"):
         load_scenario("nope")
+
+
+@pytest.mark.parametrize("name", ["reach_refine", "add_refine", "past_refine", "or_refine",
+                                  "gridworld100", "panda_wall"])
+def test_shipped_scenarios_parse_and_compile(name):
+    sc = load_scenario(name, seed=1)
+    g = sc.graph
+    assert g.finals and g.edges
+    g.check_state_dim(3 if sc.env["kind"] in ("panda", "point3d") else 2)
+    assert sc.env["start"] in sc.regions
