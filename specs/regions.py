@@ -30,7 +30,7 @@ import re
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Iterable, Sequence
+from typing import Any, ClassVar, Iterable, Sequence
 
 import numpy as np
 import torch
@@ -440,94 +440,85 @@ def _union_dims(parts: Iterable[Region]) -> tuple[int, ...]:
     return tuple(sorted({d for p in parts for d in p.dims}))
 
 
+class _Combination(Region):
+    """Shared machinery of :class:`Intersection` and :class:`Union` (n-ary, flattened)."""
+
+    parts: tuple[Region, ...]
+    # subclass constants: the absorbing and neutral elements, the reducer, the JSON kind
+    _absorbing: ClassVar[type[Region]]
+    _neutral: ClassVar[type[Region]]
+    _kind: ClassVar[str]
+    _symbol: ClassVar[str]
+
+    @staticmethod
+    def _reduce(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    @classmethod
+    def of(cls, *regions: Region) -> Region:
+        """Flatten nested parts of the same kind, drop duplicates and neutral elements."""
+        flat: list[Region] = []
+        for r in regions:
+            if isinstance(r, cls._absorbing):
+                return r
+            if isinstance(r, cls._neutral):
+                continue
+            items = r.parts if isinstance(r, cls) else (r,)
+            flat.extend(p for p in items if p not in flat)
+        if not flat:
+            return cls._neutral()
+        return flat[0] if len(flat) == 1 else cls(tuple(flat))
+
+    @property
+    def dims(self) -> tuple[int, ...]:
+        return _union_dims(self.parts)
+
+    def _robustness(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.parts[0]._robustness(x)
+        for p in self.parts[1:]:
+            out = self._reduce(out, p._robustness(x))
+        return out
+
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        dims = self.dims
+        meet = isinstance(self, Intersection)
+        lo = np.full(len(dims), -np.inf if meet else np.inf)
+        hi = -lo
+        for p in self.parts:
+            plo, phi = _expand_box(p, dims, -np.inf, np.inf)
+            lo = np.maximum(lo, plo) if meet else np.minimum(lo, plo)
+            hi = np.minimum(hi, phi) if meet else np.maximum(hi, phi)
+        return lo, hi
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self._kind, "parts": [p.to_dict() for p in self.parts]}
+
+    def describe(self) -> str:
+        return "(" + f" {self._symbol} ".join(p.describe() for p in self.parts) + ")"
+
+
 @dataclass(frozen=True)
-class Intersection(Region):
+class Intersection(_Combination):
     """All parts hold; robustness is the minimum."""
 
     parts: tuple[Region, ...]
-
-    @staticmethod
-    def of(*regions: Region) -> Region:
-        flat: list[Region] = []
-        for r in regions:
-            if isinstance(r, Nothing):
-                return NOTHING
-            if isinstance(r, Everything):
-                continue
-            items = r.parts if isinstance(r, Intersection) else (r,)
-            flat.extend(p for p in items if p not in flat)
-        if not flat:
-            return EVERYTHING
-        return flat[0] if len(flat) == 1 else Intersection(tuple(flat))
-
-    @property
-    def dims(self) -> tuple[int, ...]:
-        return _union_dims(self.parts)
-
-    def _robustness(self, x: torch.Tensor) -> torch.Tensor:
-        out = self.parts[0]._robustness(x)
-        for p in self.parts[1:]:
-            out = torch.minimum(out, p._robustness(x))
-        return out
-
-    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        dims = self.dims
-        lo, hi = np.full(len(dims), -np.inf), np.full(len(dims), np.inf)
-        for p in self.parts:
-            plo, phi = _expand_box(p, dims, -np.inf, np.inf)
-            lo, hi = np.maximum(lo, plo), np.minimum(hi, phi)
-        return lo, hi
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": "and", "parts": [p.to_dict() for p in self.parts]}
-
-    def describe(self) -> str:
-        return "(" + " & ".join(p.describe() for p in self.parts) + ")"
+    _absorbing: ClassVar[type[Region]] = Nothing
+    _neutral: ClassVar[type[Region]] = Everything
+    _kind: ClassVar[str] = "and"
+    _symbol: ClassVar[str] = "&"
+    _reduce = staticmethod(torch.minimum)
 
 
 @dataclass(frozen=True)
-class Union(Region):
+class Union(_Combination):
     """Some part holds; robustness is the maximum."""
 
     parts: tuple[Region, ...]
-
-    @staticmethod
-    def of(*regions: Region) -> Region:
-        flat: list[Region] = []
-        for r in regions:
-            if isinstance(r, Everything):
-                return EVERYTHING
-            if isinstance(r, Nothing):
-                continue
-            items = r.parts if isinstance(r, Union) else (r,)
-            flat.extend(p for p in items if p not in flat)
-        if not flat:
-            return NOTHING
-        return flat[0] if len(flat) == 1 else Union(tuple(flat))
-
-    @property
-    def dims(self) -> tuple[int, ...]:
-        return _union_dims(self.parts)
-
-    def _robustness(self, x: torch.Tensor) -> torch.Tensor:
-        out = self.parts[0]._robustness(x)
-        for p in self.parts[1:]:
-            out = torch.maximum(out, p._robustness(x))
-        return out
-
-    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        dims = self.dims
-        lo, hi = np.full(len(dims), np.inf), np.full(len(dims), -np.inf)
-        for p in self.parts:
-            plo, phi = _expand_box(p, dims, -np.inf, np.inf)
-            lo, hi = np.minimum(lo, plo), np.maximum(hi, phi)
-        return lo, hi
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": "or", "parts": [p.to_dict() for p in self.parts]}
-
-    def describe(self) -> str:
-        return "(" + " | ".join(p.describe() for p in self.parts) + ")"
+    _absorbing: ClassVar[type[Region]] = Everything
+    _neutral: ClassVar[type[Region]] = Nothing
+    _kind: ClassVar[str] = "or"
+    _symbol: ClassVar[str] = "|"
+    _reduce = staticmethod(torch.maximum)
 
 
 @dataclass(frozen=True)
