@@ -20,9 +20,10 @@ LOGGERS = ("csv", "wandb", "none")
 class Tracker:
     """A thin facade over a TorchRL logger (or nothing)."""
 
-    def __init__(self, logger: Any = None, kind: str = "none") -> None:
+    def __init__(self, logger: Any = None, kind: str = "none", out_dir: Path | None = None) -> None:
         self.logger = logger
         self.kind = kind
+        self.out_dir = out_dir
 
     def scalar(self, name: str, value: float, step: int) -> None:
         if self.logger is not None:
@@ -36,14 +37,19 @@ class Tracker:
         self.logger.log_hparams(flat)
 
     def event(self, name: str, payload: dict[str, Any], step: int) -> None:
-        """A structured event (e.g. a refinement): a text entry for CSV, a table row for W&B."""
+        """A structured event (e.g. a refinement): a line of ``events.jsonl`` beside the CSV
+        files, a text entry for W&B."""
         if self.logger is None:
             return
         text = json.dumps(payload, default=str)
         if self.kind == "wandb":
             self.logger.experiment.log({name: text}, step=int(step))
-        else:
-            self.logger.log_str(name, text, step=int(step))
+        elif self.out_dir is not None:
+            path = self.out_dir / "logs" / "events.jsonl"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("a") as f:
+                f.write(json.dumps({"name": name, "step": int(step), "payload": payload},
+                                   default=str) + "\n")
 
     def images(self, paths: dict[str, Path]) -> None:
         if self.logger is None or self.kind != "wandb":
@@ -78,7 +84,7 @@ def make_tracker(kind: str, out_dir: Path, name: str, config: dict[str, Any]) ->
     if kind == "csv":
         from torchrl.record.loggers import CSVLogger
 
-        tracker = Tracker(CSVLogger(exp_name=name, log_dir=str(out_dir / "logs")), "csv")
+        tracker = Tracker(CSVLogger(exp_name=name, log_dir=str(out_dir / "logs")), "csv", out_dir)
     else:
         from torchrl.record.loggers import WandbLogger
 
@@ -87,6 +93,6 @@ def make_tracker(kind: str, out_dir: Path, name: str, config: dict[str, Any]) ->
         logger = WandbLogger(exp_name=name, offline=not configured, save_dir=str(out_dir),
                              project=os.environ.get("WANDB_PROJECT", "autospec"),
                              log_env_packages=False)
-        tracker = Tracker(logger, "wandb")
+        tracker = Tracker(logger, "wandb", out_dir)
     tracker.hparams(config)
     return tracker

@@ -25,8 +25,8 @@ import math
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -37,7 +37,7 @@ from autospec.envs.rooms import RoomsEnv, layout_tensors
 from autospec.envs.samplers import RegionSampler
 from autospec.specs import EVERYTHING
 
-__all__ = ["main", "numpy_step", "UniformPolicy"]
+__all__ = ["UniformPolicy", "main", "numpy_step"]
 
 
 # ---------------------------------------------------------------------- baseline
@@ -76,15 +76,17 @@ def numpy_step(state: np.ndarray, action: np.ndarray, gaps: np.ndarray,
     return end
 
 
-def _bench_numpy(layout: RoomsLayout, steps: int, seed: int) -> float:
-    rng = np.random.default_rng(seed)
+def _bench_numpy(layout: RoomsLayout, steps: int, repeats: int, seed: int) -> float:
+    gen = torch.Generator().manual_seed(seed)
     gaps = layout_tensors(layout).gaps.numpy()
-    actions = rng.uniform(-1, 1, size=(steps, 2))
-    s = np.array([4.0, 4.0])
-    t0 = time.perf_counter()
-    for i in range(steps):
-        s = numpy_step(s, actions[i], gaps, layout)
-    return steps / (time.perf_counter() - t0)
+    actions = (torch.rand(steps, 2, generator=gen, dtype=torch.float64) * 2 - 1).numpy()
+
+    def run() -> None:
+        s = np.array([4.0, 4.0])
+        for i in range(steps):
+            s = numpy_step(s, actions[i], gaps, layout)
+
+    return steps / _best(run, repeats)
 
 
 # ---------------------------------------------------------------------- torch side
@@ -168,6 +170,13 @@ def _bench_collector(layout: RoomsLayout, n: int, steps: int, repeats: int,
 
 
 # ---------------------------------------------------------------------- main
+def _rate(x: float) -> str:
+    for div, unit in ((1e6, "M"), (1e3, "k")):
+        if x >= div:
+            return f"{x / div:.2f}{unit}"
+    return f"{x:.0f}"
+
+
 def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark, print a table, save JSON; returns the result dict."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -175,7 +184,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--budget", type=float, default=2e6,
                     help="env-steps per timed run (steps per run = budget / N, within 20..2000)")
-    ap.add_argument("--numpy-steps", type=int, default=20_000)
+    ap.add_argument("--numpy-steps", type=int, default=10_000)
     ap.add_argument("--compiled", choices=["none", "largest", "all"], default="largest",
                     help="also time the torch.compile-d dynamics (compiles once per N, 5-30 s)")
     ap.add_argument("--threads", type=int, default=1,
@@ -185,7 +194,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     layout = SIXTEEN_ROOMS
 
-    numpy_sps = _bench_numpy(layout, args.numpy_steps, 0)
+    numpy_sps = _bench_numpy(layout, args.numpy_steps, args.repeats, 0)
     rows = []
     for n in args.sizes:
         steps = int(min(2000, max(20, args.budget // n)))
@@ -212,19 +221,23 @@ def main(argv: list[str] | None = None) -> dict:
         "goals": {"N": largest["N"],
                   "bare_step_20M": best_step >= 20e6,
                   "collector_1M": best_coll >= 1e6,
-                  "vs_numpy_100x": best_step / numpy_sps >= 100},
+                  "vs_numpy_100x": best_step / numpy_sps >= 100,
+                  "best_step": best_step, "best_collector": best_coll,
+                  "best_vs_numpy": best_step / numpy_sps},
     }
     cols = ["step", "step_compiled", "edge_rollout", "edge_rollout_compiled", "collector",
             "collector_compiled"]
     print(f"numpy per-step loop (one env): {numpy_sps / 1e3:.1f}k steps/s   "
           f"(threads={result['threads']}, load avg {result['load_average_1min']:.2f} "
           f"on {result['cpu_count']} cores)")
+    print("env-steps/s")
     print(f"{'N':>6} " + " ".join(f"{c:>22}" for c in cols) + f" {'step/numpy':>11}")
     for r in rows:
-        cells = [f"{r[c] / 1e6:>19.3f} M/s" if c in r else f"{'-':>22}" for c in cols]
-        print(f"{r['N']:>6} " + " ".join(cells) + f" {r['step_vs_numpy']:>10.0f}x")
-    print("goals at N={N}: bare >= 20M/s: {bare_step_20M}; collector >= 1M/s: {collector_1M}; "
-          ">= 100x numpy: {vs_numpy_100x}".format(**result["goals"]))
+        cells = [f"{_rate(r[c]):>22}" if c in r else f"{'-':>22}" for c in cols]
+        print(f"{r['N']:>6} " + " ".join(cells) + f" {r['step_vs_numpy']:>10.1f}x")
+    print("goals at N={N} (best of eager/compiled): bare {best_step:.3g}/s >= 20M: "
+          "{bare_step_20M}; collector {best_collector:.3g}/s >= 1M: {collector_1M}; "
+          "{best_vs_numpy:.0f}x numpy >= 100x: {vs_numpy_100x}".format(**result["goals"]))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))

@@ -1,8 +1,9 @@
 """The edge task: turn a base env into the reach-avoid task of one abstract-graph edge ``u -> u'``.
 
-:func:`make_edge_env` returns ``TransformedEnv(base, Compose(EdgeTask(...), StepCounter(horizon)))``
-after installing the edge's start sampler on the base env (the states where the source vertex was
-reached). Keys of each step's ``"next"``:
+:func:`make_edge_env` returns
+``TransformedEnv(base, Compose(EdgeTaskTransform(...), StepCounter(horizon)))`` after installing
+the edge's start sampler on the base env (the states where the source vertex was reached).
+Keys of each step's ``"next"``:
 
 * ``"state"`` — unchanged, the physical state regions talk about;
 * ``"observation"`` — ``cat(base observation, target_features(state, anchor))``; in 2-D that is
@@ -43,15 +44,21 @@ from autospec.specs import EVERYTHING, Region, SpecError
 
 from .samplers import StartSampler
 
-__all__ = ["EdgeReward", "EdgeTask", "make_edge_env", "target_anchor", "target_features",
-           "num_target_features"]
+__all__ = [
+    "EdgeReward",
+    "EdgeTaskTransform",
+    "make_edge_env",
+    "num_target_features",
+    "target_anchor",
+    "target_features",
+]
 
 DEFAULT_SCALE = 100.0
 """Robustness scale used when the base env's state spec is unbounded."""
 
 
 def num_target_features(state_dim: int) -> int:
-    """How many features :func:`target_features` adds: 2 in 2-D (angle, distance), else ``D + 1``."""
+    """How many features :func:`target_features` adds: 2 in 2-D (angle, distance), else D + 1."""
     return 2 if state_dim == 2 else state_dim + 1
 
 
@@ -66,7 +73,8 @@ def target_features(state: torch.Tensor, target_anchor: torch.Tensor) -> torch.T
         ``anchor - state`` (``angle = atan2(dy, dx)`` in ``[-pi, pi]``); otherwise
         ``[..., D + 1]`` = (unit direction, distance), the direction being 0 at distance 0.
     """
-    state = state.to(torch.get_default_dtype()) if not state.is_floating_point() else state
+    if not state.is_floating_point():
+        state = state.to(torch.get_default_dtype())
     anchor = target_anchor.to(dtype=state.dtype, device=state.device)
     if anchor.shape[-1] != state.shape[-1]:
         raise ValueError(f"target_features: anchor has {anchor.shape[-1]} coordinates, the state "
@@ -132,7 +140,7 @@ def _state_box_diameter(env: EnvBase) -> float | None:
     return diam if diam > 0 else None
 
 
-class EdgeTask(Transform):
+class EdgeTaskTransform(Transform):
     """The reach-avoid task of one edge, as a TorchRL transform (use :func:`make_edge_env`).
 
     :param target: the region to reach.
@@ -163,7 +171,8 @@ class EdgeTask(Transform):
         feats = target_features(td.get("state"), self.anchor).to(obs.dtype)
         td.set("observation", torch.cat((obs, feats), dim=-1))
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase,
+               tensordict_reset: TensorDictBase) -> TensorDictBase:
         self._observe(tensordict_reset)
         shape = (*tensordict_reset.batch_size, 1)
         tensordict_reset.set("success", torch.zeros(shape, dtype=torch.bool))
@@ -188,8 +197,8 @@ class EdgeTask(Transform):
         return next_tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError("EdgeTask needs the env step (it shapes rewards and terminations); "
-                           "use it inside a TransformedEnv, not as a stand-alone module")
+        raise RuntimeError("EdgeTaskTransform needs the env step (it shapes rewards and "
+                           "terminations); use it inside a TransformedEnv, not stand-alone")
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         obs = observation_spec["observation"]
@@ -222,7 +231,7 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
         installed on ``base_env``. ``None`` keeps the base env's current sampler.
     :param horizon: steps per episode before truncation (DiRL: 20 per edge in 9 rooms).
     :param reward: reward shaping parameters.
-    :returns: ``TransformedEnv(base_env, Compose(EdgeTask, StepCounter(horizon)))``.
+    :returns: ``TransformedEnv(base_env, Compose(EdgeTaskTransform, StepCounter(horizon)))``.
     :raises SpecError: if a region needs more state dims than the base env has.
     :raises ValueError: for a bad horizon, a base env without the contract, or a start sampler
         whose draws have the wrong shape.
@@ -246,6 +255,6 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
         base_env.set_start_sampler(start_sampler)
     scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
-    task = EdgeTask(target, safety, state_dim, scale=scale, success_bonus=reward.success_bonus,
-                    violation_penalty=penalty)
+    task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
+                             success_bonus=reward.success_bonus, violation_penalty=penalty)
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))

@@ -17,7 +17,7 @@ Decisions the appendix leaves open (ours):
 * **A region is exactly the free space of its block**: the union of the four room interiors
   and the open doors between them (so ``RegionSampler(region)`` never draws a state inside a
   wall, and membership is exact). Its bounding box is ``[10r, 10r + 18] x [10c, 10c + 18]`` for
-  the block with top-left room ``(r, c)``; the box itself would include wall cells that an
+  the block with top-left room ``(r, c)``; the box itself would include wall cells that a
   uniform sampler would hit 16% of the time.
 * **Resampling rule (rejection sampling)**: at door probability 0.5 (the bond-percolation
   threshold) most draws cannot be solved, so the whole draw (placement and doors) is repeated
@@ -33,9 +33,9 @@ Decisions the appendix leaves open (ours):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 import torch
@@ -48,8 +48,14 @@ from .layouts import DoorKey, Room, RoomsLayout
 from .rooms import RoomsEnv
 from .samplers import RegionSampler
 
-__all__ = ["REGION_NAMES", "SPEC_TEXT", "GRIDWORLD100_FORMULA", "Gridworld100",
-           "generate_gridworld100", "room_components"]
+__all__ = [
+    "GRIDWORLD100_FORMULA",
+    "REGION_NAMES",
+    "SPEC_TEXT",
+    "Gridworld100",
+    "generate_gridworld100",
+    "room_components",
+]
 
 REGION_NAMES: tuple[str, ...] = ("Start", "Goal", "M1", "M2", "MG", "MG1", "MG2")
 """The logical regions of A.3, in placement order."""
@@ -76,7 +82,7 @@ class Gridworld100:
     regions: Mapping[str, Named]
     """Each region (the free space of its block, see the module docstring) as ``Named``, by name."""
     start_region: Region
-    """Where episodes begin: the (unnamed) Start region, sampled uniformly by :meth:`start_sampler`."""
+    """Where episodes begin: the (unnamed) Start region; :meth:`start_sampler` is uniform on it."""
     spec_text: str
     """The specification in the text language, over the names in ``regions``."""
     draws: int
@@ -85,6 +91,13 @@ class Gridworld100:
     """Which of M1, M2, MG1, MG2 lie on a route (connected to Start, MG and Goal)."""
     door_prob: float = field(default=0.5)
     """The door probability the world was drawn with."""
+
+    def summary(self) -> dict:
+        """A JSON-ready description: seed, draws, open branches, blocks and the layout."""
+        return {"seed": self.seed, "draws": self.draws, "door_prob": self.door_prob,
+                "open_branches": list(self.open_branches),
+                "blocks": {k: list(v) for k, v in self.blocks.items()},
+                "spec": self.spec_text, "layout": self.layout.to_dict()}
 
     def start_sampler(self) -> RegionSampler:
         """Uniform start states over :attr:`start_region`."""
@@ -97,7 +110,7 @@ class Gridworld100:
 
 
 def room_components(layout: RoomsLayout) -> np.ndarray:
-    """Connected components of the room graph (rooms joined by open doors): labels ``[rows, cols]``."""
+    """Connected components of the room graph (rooms joined by open doors), ``[rows, cols]``."""
     n = layout.rows * layout.cols
     doors = layout.open_doors()
     if doors:
@@ -177,18 +190,16 @@ def generate_gridworld100(seed: int, *, door_prob: float = 0.5, rows: int = 10, 
             for i, (a, b) in enumerate(pairs):
                 if a in region_of and region_of[a] == region_of.get(b):
                     is_open[i] = True
-        blocked = tuple(p for p, o in zip(pairs, is_open) if not o)
+        blocked = tuple(p for p, o in zip(pairs, is_open, strict=True) if not o)
         layout = RoomsLayout(rows=rows, cols=cols, blocked=blocked,
                              name=f"gridworld100_seed{seed}")
         labels = room_components(layout)
-
-        def comps(name: str) -> set[int]:
-            return {int(labels[r, c]) for r, c in _block_rooms(blocks[name])}
-
-        spine = comps("Start") & comps("MG") & comps("Goal")
+        comp = {name: {int(labels[r, c]) for r, c in _block_rooms(tl)}
+                for name, tl in blocks.items()}
+        spine = comp["Start"] & comp["MG"] & comp["Goal"]
         if not spine:  # force_region_doors=False may split a block; any shared component counts
             continue
-        open_branches = tuple(b for b in ("M1", "M2", "MG1", "MG2") if comps(b) & spine)
+        open_branches = tuple(b for b in ("M1", "M2", "MG1", "MG2") if comp[b] & spine)
         if not ({"M1", "M2"} & set(open_branches) and {"MG1", "MG2"} & set(open_branches)):
             continue
         regions = {name: Named(name, _block_region(layout, tl)) for name, tl in blocks.items()}

@@ -23,14 +23,27 @@ DiRL's centre region ``Rrc`` of room ``(r, c)`` is :func:`room_centre` (the 2x2 
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any
 
 from autospec.specs import Box, SpecError
 
 __all__ = [
-    "Room", "DoorKey", "Door", "RoomsLayout", "MAX_STEP", "door_key", "room_box", "room_centre",
-    "NINE_ROOMS", "SIXTEEN_ROOMS", "SIXTEEN_ROOMS_BLOCKED", "LAYOUTS", "get_layout",
+    "LAYOUTS",
+    "MAX_STEP",
+    "NINE_ROOMS",
+    "SIXTEEN_ROOMS",
+    "SIXTEEN_ROOMS_BLOCKED",
+    "Door",
+    "DoorKey",
+    "Room",
+    "RoomsLayout",
+    "door_key",
+    "get_layout",
+    "room_box",
+    "room_centre",
 ]
 
 Room = tuple[int, int]
@@ -114,7 +127,10 @@ class RoomsLayout:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise SpecError(f"RoomsLayout.{what} must be a positive int, got {v!r}")
         for what in ("room_size", "wall", "door_width"):
-            object.__setattr__(self, what, float(getattr(self, what)))
+            v = float(getattr(self, what))
+            if not math.isfinite(v):
+                raise SpecError(f"RoomsLayout.{what} must be finite, got {v}")
+            object.__setattr__(self, what, v)
         if not self.room_size >= 2 * MAX_STEP:
             raise SpecError(f"RoomsLayout.room_size must be >= {2 * MAX_STEP} (twice the longest "
                             f"step), got {self.room_size}")
@@ -123,14 +139,22 @@ class RoomsLayout:
         if not 0 < self.door_width <= self.room_size:
             raise SpecError(f"RoomsLayout.door_width must be in (0, room_size={self.room_size}], "
                             f"got {self.door_width}")
-        doors = tuple(d if isinstance(d, Door) else Door(*d) if isinstance(d, (tuple, list))
-                      else Door(**d) for d in self.doors)
+        doors = []
+        for d in self.doors:
+            if isinstance(d, Mapping):
+                d = Door(**d)
+            if not isinstance(d, Door):
+                raise SpecError(f"RoomsLayout.doors entries must be Door(...) or dicts with "
+                                f"rooms/width/offset, got {d!r}")
+            doors.append(d)
         seen: set[DoorKey] = set()
         for d in doors:
             self._check_pair(d.rooms, "doors")
             if d.rooms in seen:
                 raise SpecError(f"RoomsLayout.doors lists the door {d.rooms} twice")
             seen.add(d.rooms)
+            if not (math.isfinite(d.width) and math.isfinite(d.offset)):
+                raise SpecError(f"door {d.rooms}: width and offset must be finite")
             if not 0 < d.width <= self.room_size:
                 raise SpecError(f"door {d.rooms}: width must be in (0, room_size={self.room_size}]"
                                 f", got {d.width}")
@@ -154,6 +178,11 @@ class RoomsLayout:
                             f"RoomsLayout.doors")
         object.__setattr__(self, "doors", tuple(sorted(doors, key=lambda d: d.rooms)))
         object.__setattr__(self, "blocked", tuple(sorted(blocked)))
+
+    def _check_room(self, r: int, c: int, where: str) -> None:
+        if not (0 <= r < self.rows and 0 <= c < self.cols):
+            raise SpecError(f"RoomsLayout.{where}: room {(r, c)} is outside the "
+                            f"{self.rows}x{self.cols} grid")
 
     def _check_pair(self, key: DoorKey, where: str) -> None:
         for r, c in key:
@@ -232,12 +261,12 @@ class RoomsLayout:
 
     def room_box(self, r: int, c: int) -> Box:
         """The whole interior of room ``(r, c)``."""
-        self._check_pair(((r, c), (r, c)), "room_box")
+        self._check_room(r, c, "room_box")
         return room_box(r, c, room_size=self.room_size, wall=self.wall)
 
     def room_centre(self, r: int, c: int) -> Box:
         """The 2x2 centre square of room ``(r, c)`` (DiRL's ``Rrc``)."""
-        self._check_pair(((r, c), (r, c)), "room_centre")
+        self._check_room(r, c, "room_centre")
         return room_centre(r, c, room_size=self.room_size, wall=self.wall)
 
     def free_boxes(self) -> tuple[Box, ...]:
@@ -247,14 +276,14 @@ class RoomsLayout:
         return rooms + tuple(d for d in doors if d is not None)
 
     # ------------------------------------------------------------------ edits
-    def with_blocked(self, *pairs: tuple[Room, Room]) -> "RoomsLayout":
+    def with_blocked(self, *pairs: tuple[Room, Room]) -> RoomsLayout:
         """A copy with the doors between the given room pairs removed."""
         keys = {door_key(a, b) for a, b in pairs}
         doors = tuple(d for d in self.doors if d.rooms not in keys)
         return dataclasses.replace(self, doors=doors, blocked=tuple(set(self.blocked) | keys))
 
     def with_door(self, a: Room, b: Room, *, width: float | None = None,
-                  offset: float = 0.0) -> "RoomsLayout":
+                  offset: float = 0.0) -> RoomsLayout:
         """A copy with the door between ``a`` and ``b`` opened and given this geometry."""
         key = door_key(a, b)
         door = Door(key, self.door_width if width is None else width, offset)
@@ -262,7 +291,7 @@ class RoomsLayout:
         blocked = tuple(k for k in self.blocked if k != key)
         return dataclasses.replace(self, doors=doors, blocked=blocked)
 
-    def renamed(self, name: str) -> "RoomsLayout":
+    def renamed(self, name: str) -> RoomsLayout:
         """A copy with another name."""
         return dataclasses.replace(self, name=name)
 
@@ -275,7 +304,7 @@ class RoomsLayout:
                 "blocked": [[list(a), list(b)] for a, b in self.blocked]}
 
     @staticmethod
-    def from_dict(d: dict[str, Any]) -> "RoomsLayout":
+    def from_dict(d: dict[str, Any]) -> RoomsLayout:
         """Inverse of :meth:`to_dict` (unknown keys raise :class:`SpecError`)."""
         known = {f.name for f in dataclasses.fields(RoomsLayout)}
         extra = set(d) - known
@@ -290,7 +319,7 @@ class RoomsLayout:
 
 # ---------------------------------------------------------------------- region helpers
 def room_box(r: int, c: int, *, room_size: float = 8.0, wall: float = 2.0) -> Box:
-    """The interior of room ``(r, c)``: ``[p r, p r + room] x [p c, p c + room]``, ``p = room + wall``.
+    """Room ``(r, c)``'s interior ``[p r, p r + room] x [p c, p c + room]``, ``p = room + wall``.
 
     With the default geometry: ``Box([10r, 10c], [10r + 8, 10c + 8])``.
     """
@@ -300,7 +329,7 @@ def room_box(r: int, c: int, *, room_size: float = 8.0, wall: float = 2.0) -> Bo
 
 def room_centre(r: int, c: int, *, room_size: float = 8.0, wall: float = 2.0,
                 half_width: float = 1.0) -> Box:
-    """DiRL's region ``Rrc``: the square of half-width ``half_width`` at the centre of room ``(r, c)``.
+    """DiRL's region ``Rrc``: the square of half-width ``half_width`` centred in room ``(r, c)``.
 
     With the default geometry: ``Box([10r + 3, 10c + 3], [10r + 5, 10c + 5])``.
     """

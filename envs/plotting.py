@@ -16,7 +16,7 @@ one coordinate) by a filled contour of ``region.contains`` on a grid. An avoid r
 
 from __future__ import annotations
 
-from typing import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -25,8 +25,18 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
 
-from autospec.specs import (Ball, Box, Complement, Everything, Intersection, Named, Nothing,
-                            Polytope, Region, Union)
+from autospec.specs import (
+    Ball,
+    Box,
+    Complement,
+    Everything,
+    Intersection,
+    Named,
+    Nothing,
+    Polytope,
+    Region,
+    Union,
+)
 
 from .layouts import RoomsLayout
 
@@ -111,7 +121,7 @@ def polygon_vertices(A: np.ndarray, b: np.ndarray, lo: Sequence[float],
     b = np.asarray(b, dtype=np.float64).reshape(-1)
     poly = [np.array([lo[0], lo[1]]), np.array([hi[0], lo[1]]), np.array([hi[0], hi[1]]),
             np.array([lo[0], hi[1]])]
-    for a, bi in zip(A, b):
+    for a, bi in zip(A, b, strict=True):
         out: list[np.ndarray] = []
         n = len(poly)
         for i in range(n):

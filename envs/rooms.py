@@ -44,11 +44,17 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .layouts import MAX_STEP, NINE_ROOMS, RoomsLayout, door_key
+from .layouts import MAX_STEP, NINE_ROOMS, RoomsLayout
 from .samplers import RegionSampler, StartSampler
 
-__all__ = ["LayoutTensors", "layout_tensors", "action_to_displacement", "rooms_step",
-           "in_free_space", "RoomsEnv"]
+__all__ = [
+    "LayoutTensors",
+    "RoomsEnv",
+    "action_to_displacement",
+    "in_free_space",
+    "layout_tensors",
+    "rooms_step",
+]
 
 _INF = math.inf
 
@@ -106,7 +112,7 @@ def layout_tensors(layout: RoomsLayout) -> LayoutTensors:
 
 
 def action_to_displacement(action: torch.Tensor) -> torch.Tensor:
-    """Map actions ``(v, theta)`` ``[..., 2]`` (clipped to ``[-1, 1]``) to displacements ``[..., 2]``.
+    """Map actions ``(v, theta)`` ``[..., 2]`` (clipped to ``[-1, 1]``) to displacements.
 
     ``speed = MAX_STEP * (v + 1) / 2``, ``angle = pi * theta``,
     ``displacement = speed * (cos angle, sin angle)`` — exactly what :func:`rooms_step` adds.
@@ -208,7 +214,9 @@ def rooms_step(state: torch.Tensor, action: torch.Tensor, tables: LayoutTensors,
     segment leaves free space is refused: the state is returned unchanged for that row.
 
     :param compiled: run the element-wise core through ``torch.compile`` (one fused, vectorised
-        loop; the first call per batch size compiles for 5-30 s). Results are identical.
+        loop; the first call per batch size compiles for 5-30 s). Its vectorised cos/sin may
+        differ from eager in the last float32 bit, so end points can differ by ~1e-6; the
+        wall check always runs on the segment actually taken, so both are equally sound.
     """
     shape = state.shape
     s = state.reshape(-1, 2).to(torch.float32)
@@ -243,8 +251,9 @@ class RoomsEnv(EnvBase):
     :param seed: seed of :attr:`generator`, which every random draw of the env uses.
     :param check_starts: verify that sampled start states lie in free space (cheap; a state in a
         wall would break the dynamics' invariant). Raises :class:`ValueError` otherwise.
-    :param compile_dynamics: step with the ``torch.compile``-d dynamics (identical results; the
-        first step compiles for 5-30 s, so leave it off in tests and short scripts).
+    :param compile_dynamics: step with the ``torch.compile``-d dynamics (same rule, end points
+        equal up to float32 rounding of cos/sin; the first step compiles for 5-30 s, so leave
+        it off in tests and short scripts).
 
     Keys: ``"state"`` / ``"observation"`` float32 ``[N, 2]`` (position; identical copies),
     ``"action"`` float32 ``[N, 2]`` in ``[-1, 1]``, ``"reward"`` ``[N, 1]`` (0),
@@ -261,7 +270,7 @@ class RoomsEnv(EnvBase):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"RoomsEnv: num_envs must be a positive int, got {num_envs!r}")
         if not isinstance(layout, RoomsLayout):
-            raise ValueError(f"RoomsEnv: layout must be a RoomsLayout, got {type(layout).__name__}")
+            raise TypeError(f"RoomsEnv: layout must be a RoomsLayout, got {type(layout).__name__}")
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
         self.layout = layout
         self.tables = layout_tensors(layout)
@@ -294,7 +303,7 @@ class RoomsEnv(EnvBase):
     def set_start_sampler(self, sampler: StartSampler) -> None:
         """Install ``sampler`` (``(n, generator) -> [n, 2]``) for subsequent resets."""
         if not callable(sampler):
-            raise ValueError(f"set_start_sampler needs a callable (n, generator) -> [n, 2], got "
+            raise TypeError(f"set_start_sampler needs a callable (n, generator) -> [n, 2], got "
                              f"{type(sampler).__name__}")
         self._start_sampler = sampler
 

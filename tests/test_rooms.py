@@ -13,19 +13,30 @@ import math
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from torchrl.envs.utils import check_env_specs
 
-from autospec.envs.layouts import (LAYOUTS, NINE_ROOMS, SIXTEEN_ROOMS, SIXTEEN_ROOMS_BLOCKED,
-                                   Door, RoomsLayout, door_key, get_layout, room_box,
-                                   room_centre)
-from autospec.envs.rooms import (RoomsEnv, action_to_displacement, in_free_space, layout_tensors,
-                                 rooms_step)
+from autospec.envs.layouts import (
+    LAYOUTS,
+    NINE_ROOMS,
+    SIXTEEN_ROOMS,
+    SIXTEEN_ROOMS_BLOCKED,
+    Door,
+    RoomsLayout,
+    get_layout,
+    room_box,
+    room_centre,
+)
+from autospec.envs.rooms import (
+    RoomsEnv,
+    action_to_displacement,
+    in_free_space,
+    layout_tensors,
+    rooms_step,
+)
 from autospec.envs.samplers import FixedSampler, RegionSampler, StateSetSampler
 from autospec.specs import Box, SpecError
-
 
 # ---------------------------------------------------------------------- slow references
 def ref_rects(layout: RoomsLayout, kinds: list | None = None) -> np.ndarray:
@@ -209,7 +220,8 @@ def test_action_mapping():
     d = action_to_displacement(torch.tensor([[0.0, 0.0], [1.0, 0.5], [-1.0, 0.3], [5.0, -1.0]]))
     assert torch.allclose(d, torch.tensor([[0.5, 0.0], [0.0, 1.0], [0.0, 0.0], [-1.0, 0.0]]),
                           atol=1e-6)
-    assert (torch.linalg.vector_norm(action_to_displacement(torch.rand(1000, 2) * 4 - 2), dim=-1)
+    assert (torch.linalg.vector_norm(action_to_displacement(
+        torch.rand(1000, 2, generator=torch.Generator().manual_seed(0)) * 4 - 2), dim=-1)
             <= 1 + 1e-6).all()
 
 
@@ -247,6 +259,9 @@ def test_zero_speed_stays_and_batch_shapes():
     s = torch.full((3, 4, 2), 4.0)
     out = rooms_step(s, torch.tensor([-1.0, 0.7]).expand(3, 4, 2), t)
     assert out.shape == (3, 4, 2) and out.dtype == torch.float32 and torch.equal(out, s)
+    # a nan action is refused, never propagated into the state
+    bad = rooms_step(s[0], torch.tensor([[math.nan, 0.0], [1.0, math.nan]] * 2), t)
+    assert torch.equal(bad, s[0])
 
 
 @st.composite
@@ -294,10 +309,10 @@ def test_no_rollout_passes_through_a_wall(layout, seed, drift):
         s = nxt
     S = torch.cat(starts).double().numpy()
     E = torch.cat(ends).double().numpy()
-    I = torch.cat(intended).double().numpy()
+    want = torch.cat(intended).double().numpy()
     moved = (S != E).any(-1)
     # a step either goes exactly where the action says or stays put
-    assert np.array_equal(E[moved], I[moved])
+    assert np.array_equal(E[moved], want[moved])
     assert np.array_equal(E[~moved], S[~moved])
     # soundness, dense sampling: every point of every taken segment is free
     t = np.linspace(0.0, 1.0, 65)[None, :, None]
@@ -310,10 +325,10 @@ def test_no_rollout_passes_through_a_wall(layout, seed, drift):
     dil[:, 1] += 1e-9
     assert ref_segment_free(S[moved], E[moved], dil).all()
     # completeness: a refused step whose segment lies 1e-7 inside free space is a bug
-    refused = ~moved & (np.abs(I - S).sum(-1) > 0)
-    wrongly = ref_segment_free(S[refused], I[refused], inner)
+    refused = ~moved & (np.abs(want - S).sum(-1) > 0)
+    wrongly = ref_segment_free(S[refused], want[refused], inner)
     assert not wrongly.any(), f"refused a free step: {S[refused][wrongly][0]} -> " \
-                              f"{I[refused][wrongly][0]}"
+                              f"{want[refused][wrongly][0]}"
 
 
 # ---------------------------------------------------------------------- the env
@@ -348,11 +363,13 @@ def test_same_seed_same_trajectory_and_other_seed_differs():
 
 def test_partial_reset_touches_only_masked_rows():
     env = RoomsEnv(NINE_ROOMS, 6, start_sampler=RegionSampler(room_box(0, 0), 2), seed=1)
-    env.rollout(5, auto_reset=False, tensordict=env.reset())
+    last = env.rollout(5, auto_reset=False, tensordict=env.reset())[:, -1]["next"]
     before = env.positions
+    assert torch.equal(before, last["state"])
     env.set_start_sampler(FixedSampler(torch.tensor([24.0, 24.0])))
     mask = torch.tensor([True, False, True, False, False, False]).unsqueeze(-1)
-    after = env.reset(TensorDict({"_reset": mask}, batch_size=[6]))["state"]
+    # torchrl's contract: the input carries the data of the rows that are not reset
+    after = env.reset(last.clone().set("_reset", mask))["state"]
     assert torch.equal(after[[0, 2]], torch.tensor([[24.0, 24.0], [24.0, 24.0]]))
     assert torch.equal(after[[1, 3, 4, 5]], before[[1, 3, 4, 5]])
     assert torch.equal(env.positions, after)
@@ -365,7 +382,7 @@ def test_start_sampler_errors_are_clear():
     env.set_start_sampler(StateSetSampler(torch.zeros(3, 3)))
     with pytest.raises(ValueError, match=r"expected a tensor of shape \(4, 2\)"):
         env.reset()
-    with pytest.raises(ValueError, match="callable"):
+    with pytest.raises(TypeError, match="callable"):
         env.set_start_sampler("R00")
     with pytest.raises(ValueError, match="num_envs"):
         RoomsEnv(NINE_ROOMS, 0)
