@@ -108,7 +108,8 @@ def test_evaluate_counts_truncation_and_violations() -> None:
     horizon, n = 15, 40
     still = evaluate(_still_policy(), toy_edge_factory(horizon), n)
     assert still.p == 0.0 and still.successes == 0 and still.arrival_states.shape == (0, 2)
-    assert bool(still.episodes["mask"].all()) and still.valid_steps == still.env_steps == n * horizon
+    assert bool(still.episodes["mask"].all())
+    assert still.valid_steps == still.env_steps == n * horizon
     assert bool(still.episodes["next", "truncated"][:, -1].all())
     assert torch.equal(still.end_states, still.start_states)       # it never moved
     # straight to the goal runs into the obstacle: every episode is violated, none succeeds

@@ -154,3 +154,22 @@ def test_ppo_learns_a_nine_rooms_edge() -> None:
     assert after.p >= 0.8 and after.p > before.p + 0.5, (before.p, after.p)
     assert bool(target.contains(after.arrival_states).all())
     assert bool(start.contains(after.start_states).all())
+
+
+def test_on_batch_hook_sees_every_batch_and_its_time_is_not_counted() -> None:
+    import time
+    seen: list[tuple[int, int]] = []
+
+    def hook(point, policy) -> None:
+        seen.append((point.env_steps, point.episodes))
+        time.sleep(0.3)
+
+    learner = PPOLearner(PPOConfig.preset("fast", **SMALL), on_batch=hook)
+    t = time.perf_counter()
+    result = learner.train(toy_edge_factory(), 3 * 2048, torch.Generator().manual_seed(0))
+    elapsed = time.perf_counter() - t
+    assert [s for s, _ in seen] == [2048, 4096, 6144]
+    assert result.wall_time_s < elapsed - 0.85
+    last = result.curve[-1]
+    assert last.window_success_rate is not None and 0.0 <= last.window_success_rate <= 1.0
+    assert sum(p.episodes for p in result.curve) == sum(e for _, e in seen)

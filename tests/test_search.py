@@ -97,11 +97,8 @@ def test_refinement_turns_a_failing_task_into_a_passing_one(tmp_path):
     from autospec.scenario import load_scenario, scenario_dir
 
     text = (scenario_dir() / "or_refine.toml").read_text()
-    text = text.replace("edge_budget = 60000", "edge_budget = 30000")
     text = text.replace("eval_episodes = 500", "eval_episodes = 200")
     text = text.replace("final_episodes = 500", "final_episodes = 200")
-    text = text.replace('preset = "fast"', 'preset = "fast"\nnum_envs = 128\nframes_per_batch = 2048'
-                        '\nminibatch_size = 512')
     scenario = parse_scenario(text, "or_refine.toml")
     assert load_scenario("or_refine").formula == scenario.formula
     res = run_scenario(scenario, seed=0, out_dir=tmp_path, log=lambda s: None).result

@@ -86,7 +86,7 @@ class _ConfigBase:
             raise ConfigError(f"{path}: expected a table of settings, got {type(d).__name__}")
         d = dict(d)
         name = d.pop("preset", cls.DEFAULT_PRESET)
-        if name not in cls.PRESETS:
+        if not isinstance(name, str) or name not in cls.PRESETS:
             raise ConfigError(f"{path}: unknown preset {name!r}; choose one of "
                               f"{sorted(cls.PRESETS)}")
         hints = typing.get_type_hints(cls)
@@ -207,14 +207,16 @@ _ACTIVATIONS = {"tanh", "relu", "elu"}
 
 PPO_PRESETS: dict[str, dict[str, Any]] = {
     # stable-baselines3 PPO as used in the paper: one env copy, 2048 steps per update,
-    # minibatch 64, 10 epochs, lr 3e-4, gamma 0.99, two hidden layers of 64.
+    # minibatch 64, 10 epochs, lr 3e-4 (constant), gamma 0.99, two hidden layers of 64.
     "paper": dict(num_envs=1, frames_per_batch=2048, minibatch_size=64, num_epochs=10,
-                  lr=3e-4, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2, entropy_coeff=0.0,
-                  critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
-    # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512.
+                  lr=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
+                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+    # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512, a
+    # larger constant learning rate. (anneal_lr = true steadied a long 150k-frame run but
+    # starved short budgets: an edge that learns at 30k frames without it did not with it.)
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
-                 lr=1e-3, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2, entropy_coeff=0.0,
-                 critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+                 lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
+                 entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 

@@ -30,9 +30,10 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from .config import PPOConfig
-from .protocol import CurvePoint, MakeEnv, TrainResult, draw_seed, env_dims, torch_threads
+from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
+                       torch_threads)
 
-__all__ = ["PPOLearner", "make_actor", "make_value", "SuccessTracker", "ACTIVATIONS"]
+__all__ = ["PPOLearner", "make_actor", "make_value", "SuccessTracker", "Clock", "ACTIVATIONS"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -81,6 +82,16 @@ class SuccessTracker:
         n = int(outcomes.numel())
         return (float(outcomes.float().mean()) if n else None), n
 
+    @property
+    def window_rate(self) -> float | None:
+        """Success rate of the recent window (None before any episode finished)."""
+        return float(self.recent.float().mean()) if self.recent.numel() else None
+
+    def point(self, data: TensorDictBase, env_steps: int, wall_time_s: float) -> CurvePoint:
+        """Record ``data``'s finished episodes and return the curve point of this batch."""
+        rate, finished = self.update(data)
+        return CurvePoint(env_steps, wall_time_s, rate, finished, self.window_rate)
+
     def reached(self, target: float | None) -> bool:
         """True when a full window of recent episodes has a success rate >= ``target``."""
         return (target is not None and self.recent.numel() >= self.window
@@ -90,8 +101,11 @@ class SuccessTracker:
 class PPOLearner:
     """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with clipped PPO."""
 
-    def __init__(self, config: PPOConfig | None = None) -> None:
+    def __init__(self, config: PPOConfig | None = None, *, on_batch: OnBatch | None = None) -> None:
+        """:param config: the configuration (default: the ``fast`` preset).
+        :param on_batch: optional hook called after each collected batch (see ``OnBatch``)."""
         self.config = config or PPOConfig.preset("fast")
+        self.on_batch = on_batch
 
     def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
@@ -109,7 +123,7 @@ class PPOLearner:
             return self._train(make_env, budget, generator)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
-        cfg, t0 = self.config, time.perf_counter()
+        cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
         obs_dim, action_dim = env_dims(env)
@@ -132,9 +146,8 @@ class PPOLearner:
         bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
         for i, data in enumerate(collector):                # data: [num_envs, T]
             env_steps += data.numel()
-            rate, finished = tracker.update(data)
-            curve.append(CurvePoint(env_steps, time.perf_counter() - t0, rate, finished))
-            _tick(bar, data.numel(), rate)
+            curve.append(tracker.point(data, env_steps, clock.seconds()))
+            _report(curve[-1], actor, self.on_batch, bar, clock)
             if tracker.reached(cfg.early_stop_success):
                 stopped = True
                 break
@@ -152,7 +165,7 @@ class PPOLearner:
         if bar is not None:
             bar.close()
         return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
-                           wall_time_s=time.perf_counter() - t0, stopped_early=stopped,
+                           wall_time_s=clock.seconds(), stopped_early=stopped,
                            info={"learner": "ppo", "updates": len(curve) - int(stopped),
                                  "last_losses": losses, "config": cfg.to_dict()})
 
@@ -171,6 +184,19 @@ def _gradient_step(loss_fn: ClipPPOLoss, optim: torch.optim.Optimizer, batch: Te
     return {k: float(v.detach()) for k, v in loss.items() if k.startswith("loss_")}
 
 
+class Clock:
+    """Wall time since creation, minus the time handed to :meth:`exclude` (hooks)."""
+
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def seconds(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def exclude(self, seconds: float) -> None:
+        self.t0 += seconds
+
+
 def _progress(enabled: bool, total: int):
     if not enabled:
         return None
@@ -178,8 +204,14 @@ def _progress(enabled: bool, total: int):
     return tqdm(total=total, unit="frames", desc="edge")
 
 
-def _tick(bar, frames: int, rate: float | None) -> None:
+def _report(point: CurvePoint, policy: TensorDictModule, on_batch: OnBatch | None, bar,
+            clock: Clock) -> None:
+    """Progress bar and the user hook (whose time the clock leaves out)."""
     if bar is not None:
-        bar.update(frames)
-        if rate is not None:
-            bar.set_postfix(success=f"{rate:.2f}")
+        bar.update(point.env_steps - bar.n)
+        if point.window_success_rate is not None:
+            bar.set_postfix(success=f"{point.window_success_rate:.2f}")
+    if on_batch is not None:
+        t = time.perf_counter()
+        on_batch(point, policy)
+        clock.exclude(time.perf_counter() - t)

@@ -43,11 +43,16 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
 
-__all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "save_policy", "load_policy",
-           "env_dims", "draw_seed", "torch_threads"]
+__all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
+           "load_policy", "env_dims", "draw_seed", "torch_threads"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
+
+OnBatch = Callable[["CurvePoint", TensorDictModule], None]
+"""Optional learner hook ``on_batch(point, policy)``, called after each collected batch with
+its curve point and the policy that collected it (e.g. to evaluate it every k frames). Its
+time is excluded from ``wall_time_s``; it must not draw from torch's global RNG unforked."""
 
 
 @dataclass(frozen=True)
@@ -59,14 +64,19 @@ class CurvePoint:
     wall_time_s: float
     """seconds since ``train`` began"""
     success_rate: float | None
-    """success rate of the training episodes that finished in this batch (None: none did)"""
+    """success rate of the training episodes that finished in this batch (None: none did).
+    Noisy with short batches: the copies start in step, so one batch may see mostly the quick
+    successes and the next mostly the horizon time-outs"""
     episodes: int
     """training episodes that finished in this batch"""
+    window_success_rate: float | None = None
+    """success rate of the last ``early_stop_window`` finished training episodes (smoother)"""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return {"env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
-                "success_rate": self.success_rate, "episodes": self.episodes}
+                "success_rate": self.success_rate, "episodes": self.episodes,
+                "window_success_rate": self.window_success_rate}
 
 
 @dataclass

@@ -10,7 +10,6 @@ evaluation and composition work the same way.
 from __future__ import annotations
 
 import math
-import time
 
 import torch
 from torch import nn
@@ -20,8 +19,8 @@ from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from .config import SACConfig
-from .ppo import ACTIVATIONS, SuccessTracker, _progress, _tick, make_actor
-from .protocol import CurvePoint, MakeEnv, TrainResult, draw_seed, env_dims, torch_threads
+from .ppo import ACTIVATIONS, Clock, SuccessTracker, _progress, _report, make_actor
+from .protocol import MakeEnv, OnBatch, TrainResult, draw_seed, env_dims, torch_threads
 
 __all__ = ["SACLearner", "make_qvalue"]
 
@@ -37,8 +36,11 @@ def make_qvalue(obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...] = (
 class SACLearner:
     """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with SAC."""
 
-    def __init__(self, config: SACConfig | None = None) -> None:
+    def __init__(self, config: SACConfig | None = None, *, on_batch: OnBatch | None = None) -> None:
+        """:param config: the configuration (default: ``SACConfig()``).
+        :param on_batch: optional hook called after each collected batch (see ``OnBatch``)."""
         self.config = config or SACConfig()
+        self.on_batch = on_batch
 
     def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
@@ -54,7 +56,7 @@ class SACLearner:
             return self._train(make_env, budget, generator)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
-        cfg, t0 = self.config, time.perf_counter()
+        cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
         obs_dim, action_dim = env_dims(env)
@@ -77,9 +79,8 @@ class SACLearner:
         bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
         for data in collector:
             env_steps += data.numel()
-            rate, finished = tracker.update(data)
-            curve.append(CurvePoint(env_steps, time.perf_counter() - t0, rate, finished))
-            _tick(bar, data.numel(), rate)
+            curve.append(tracker.point(data, env_steps, clock.seconds()))
+            _report(curve[-1], actor, self.on_batch, bar, clock)
             if tracker.reached(cfg.early_stop_success):
                 stopped = True
                 break
@@ -99,6 +100,6 @@ class SACLearner:
         if bar is not None:
             bar.close()
         return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
-                           wall_time_s=time.perf_counter() - t0, stopped_early=stopped,
+                           wall_time_s=clock.seconds(), stopped_early=stopped,
                            info={"learner": "sac", "last_losses": losses,
                                  "config": cfg.to_dict()})
