@@ -72,7 +72,7 @@ def test_unknown_scenario_name_lists_shipped_ones():
         load_scenario("nope")
 
 
-@pytest.mark.parametrize("name", ["reach_refine", "add_refine", "past_refine", "or_refine",
+@pytest.mark.parametrize("name", ["reach_refine", "avoid_refine", "add_refine", "past_refine", "or_refine",
                                   "gridworld100", "panda_wall"])
 def test_shipped_scenarios_parse_and_compile(name):
     sc = load_scenario(name, seed=1)
