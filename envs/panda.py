@@ -71,7 +71,7 @@ from autospec.specs.spec import Spec
 
 from .point3d import (NEUTRAL_EE, PANDA_STEP_SIZE, PANDA_WORKSPACE, Point3DEnv, Point3DParams,
                       _check_xyz_box, _reset_mask, draw_starts)
-from .samplers import FixedSampler, RegionSampler, StartSampler
+from .samplers import FixedSampler, RegionSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "PANDA_ENV_ID", "PandaParams", "PandaEnv", "make_panda_gym_env", "PandaWallTask",
@@ -274,7 +274,7 @@ class _PandaCopy:
         self.gym_env.close()
 
 
-class PandaEnv(EnvBase):
+class PandaEnv(StartSamplerSlot, EnvBase):
     """``N`` PandaReach simulators with an invisible wall; follows the base-env contract.
 
     Keys: ``"state"`` float32 ``[N, 3]`` (end-effector position), ``"observation"`` float32
@@ -319,18 +319,6 @@ class PandaEnv(EnvBase):
         self._make_specs()
 
     # ------------------------------------------------------------------ contract
-    def set_start_sampler(self, sampler: StartSampler) -> None:
-        """Use ``sampler(n, generator) -> Tensor[n, 3]`` (EE positions) for later resets."""
-        if not callable(sampler):
-            raise TypeError(f"PandaEnv.set_start_sampler needs a callable (n, generator) -> "
-                            f"Tensor[n, 3], got {type(sampler).__name__}")
-        self._sampler = sampler
-
-    @property
-    def start_sampler(self) -> StartSampler:
-        """The sampler used by resets."""
-        return self._sampler
-
     @property
     def gym_envs(self) -> list[Any]:
         """The underlying ``torchrl.envs.GymEnv`` of each row."""

@@ -36,7 +36,7 @@ from torchrl.envs import EnvBase
 
 from autospec.specs import Box, SpecError
 
-from .samplers import FixedSampler, StartSampler
+from .samplers import FixedSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "NEUTRAL_EE", "PANDA_WORKSPACE", "PANDA_STEP_SIZE", "Point3DParams", "point3d_step",
@@ -168,7 +168,7 @@ def draw_starts(sampler: StartSampler, k: int, generator: torch.Generator, state
     return starts
 
 
-class Point3DEnv(EnvBase):
+class Point3DEnv(StartSamplerSlot, EnvBase):
     """``N`` points in a 3-D workspace with an invisible wall; follows the base-env contract.
 
     Keys: ``"state"`` and ``"observation"``, both float32 ``[N, 3]`` (the position; the wall is
@@ -201,19 +201,6 @@ class Point3DEnv(EnvBase):
             self.set_start_sampler(start_sampler)
         self._state = torch.zeros(num_envs, 3)
         self._make_specs()
-
-    # ------------------------------------------------------------------ contract
-    def set_start_sampler(self, sampler: StartSampler) -> None:
-        """Use ``sampler(n, generator) -> Tensor[n, 3]`` for the rows reset from now on."""
-        if not callable(sampler):
-            raise TypeError(f"Point3DEnv.set_start_sampler needs a callable (n, generator) -> "
-                            f"Tensor[n, 3], got {type(sampler).__name__}")
-        self._sampler = sampler
-
-    @property
-    def start_sampler(self) -> StartSampler:
-        """The sampler used by resets."""
-        return self._sampler
 
     # ------------------------------------------------------------------ torchrl
     def _make_specs(self) -> None:

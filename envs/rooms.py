@@ -45,7 +45,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .layouts import MAX_STEP, NINE_ROOMS, RoomsLayout
-from .samplers import RegionSampler, StartSampler
+from .samplers import RegionSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "LayoutTensors",
@@ -241,7 +241,7 @@ def in_free_space(points: torch.Tensor, tables: LayoutTensors) -> torch.Tensor:
     return (inside & free).reshape(points.shape[:-1])
 
 
-class RoomsEnv(EnvBase):
+class RoomsEnv(StartSamplerSlot, EnvBase):
     """``N`` copies of the rooms world in tensors (a stateful :class:`~torchrl.envs.EnvBase`).
 
     :param layout: the rooms layout (default: DiRL's 9 rooms).
@@ -278,7 +278,7 @@ class RoomsEnv(EnvBase):
         self.check_starts = check_starts
         self.compile_dynamics = compile_dynamics
         self.generator = torch.Generator().manual_seed(int(seed))
-        self._start_sampler: StartSampler = (
+        self._sampler: StartSampler = (
             start_sampler if start_sampler is not None
             else RegionSampler(layout.room_centre(0, 0), 2))
         self._state = torch.zeros(num_envs, 2)
@@ -296,18 +296,6 @@ class RoomsEnv(EnvBase):
 
     # ------------------------------------------------------------------ contract
     @property
-    def start_sampler(self) -> StartSampler:
-        """The sampler ``_reset`` draws start states from."""
-        return self._start_sampler
-
-    def set_start_sampler(self, sampler: StartSampler) -> None:
-        """Install ``sampler`` (``(n, generator) -> [n, 2]``) for subsequent resets."""
-        if not callable(sampler):
-            raise TypeError(f"set_start_sampler needs a callable (n, generator) -> [n, 2], got "
-                             f"{type(sampler).__name__}")
-        self._start_sampler = sampler
-
-    @property
     def positions(self) -> torch.Tensor:
         """A copy of the current states ``[N, 2]``."""
         return self._state.clone()
@@ -322,10 +310,10 @@ class RoomsEnv(EnvBase):
 
     # ------------------------------------------------------------------ EnvBase hooks
     def _draw_starts(self, n: int) -> torch.Tensor:
-        starts = self._start_sampler(n, self.generator)
+        starts = self._sampler(n, self.generator)
         if not isinstance(starts, torch.Tensor) or tuple(starts.shape) != (n, 2):
             got = tuple(starts.shape) if isinstance(starts, torch.Tensor) else type(starts).__name__
-            raise ValueError(f"RoomsEnv: the start sampler {self._start_sampler!r} returned "
+            raise ValueError(f"RoomsEnv: the start sampler {self._sampler!r} returned "
                              f"{got}, expected a tensor of shape ({n}, 2)")
         starts = starts.to(torch.float32)
         if self.check_starts:
@@ -333,7 +321,7 @@ class RoomsEnv(EnvBase):
             if bool(bad.any()):
                 first = starts[bad][0].tolist()
                 raise ValueError(f"RoomsEnv({self.layout.name}): {int(bad.sum())} of {n} start "
-                                 f"states from {self._start_sampler!r} lie in a wall or outside "
+                                 f"states from {self._sampler!r} lie in a wall or outside "
                                  f"the grid, e.g. {first}; sample from room interiors or doors")
         return starts
 

@@ -15,7 +15,8 @@ import torch
 
 from autospec.specs import Region, SpecError
 
-__all__ = ["StartSampler", "RegionSampler", "StateSetSampler", "FixedSampler"]
+__all__ = ["StartSampler", "RegionSampler", "StateSetSampler", "FixedSampler",
+           "StartSamplerSlot"]
 
 
 class StartSampler(Protocol):
@@ -64,3 +65,26 @@ class FixedSampler:
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
         return self.state.to(torch.float32).expand(n, -1).clone()
+
+
+class StartSamplerSlot:
+    """The start-sampler part of the base-env contract, shared by every AutoSpec base env.
+
+    Subclasses set ``self._sampler`` in ``__init__`` and draw from it in ``_reset``.
+    """
+
+    _sampler: StartSampler
+    state_dim: int
+
+    def set_start_sampler(self, sampler: StartSampler) -> None:
+        """Use ``sampler(n, generator) -> Tensor[n, state_dim]`` for the rows reset from now on."""
+        if not callable(sampler):
+            raise TypeError(f"{type(self).__name__}.set_start_sampler needs a callable "
+                            f"(n, generator) -> Tensor[n, {self.state_dim}], got "
+                            f"{type(sampler).__name__}")
+        self._sampler = sampler
+
+    @property
+    def start_sampler(self) -> StartSampler:
+        """The sampler resets draw from."""
+        return self._sampler
