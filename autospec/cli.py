@@ -39,6 +39,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except SpecError as e:
         print(f"autospec run: {e}", file=sys.stderr)
         return 2
+    if sys.stderr.isatty():  # progress bars for people, not for logs
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, train=scenario.train.replace(progress_bar=True))
     refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")

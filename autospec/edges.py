@@ -32,10 +32,15 @@ from autospec.world import World, sampler_fingerprint
 __all__ = ["EdgeTask", "EdgeOutcome", "EdgeCache", "learner_fingerprint"]
 
 
+_NOT_IDENTITY = {"progress_bar", "num_threads"}
+
+
 def learner_fingerprint(learner: EdgeLearner) -> str:
     """Class name and configuration of a learner (part of an edge task's identity)."""
     cfg = getattr(learner, "config", None)
     cfg_d = cfg.to_dict() if hasattr(cfg, "to_dict") else repr(cfg)
+    if isinstance(cfg_d, dict):  # display and threading do not change what is learned
+        cfg_d = {k: v for k, v in cfg_d.items() if k not in _NOT_IDENTITY}
     return json.dumps({"learner": type(learner).__name__, "config": cfg_d}, sort_keys=True,
                       default=str)
 
