@@ -27,17 +27,25 @@ def _default_out(scenario_name: str, seed: int, variant: str) -> Path:
     return Path("runs") / scenario_name / f"{variant}-seed{seed}"
 
 
+def _load(args: argparse.Namespace, command: str):
+    """The scenario named on the command line, or None after printing why it cannot load."""
+    from autospec.scenario import load_scenario
+    from autospec.specs import SpecError
+
+    try:
+        return load_scenario(args.scenario, seed=args.seed)
+    except SpecError as e:
+        print(f"autospec {command}: {e}", file=sys.stderr)
+        return None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from autospec.report import print_summary
     from autospec.run import RunExistsError
-    from autospec.scenario import load_scenario
-    from autospec.specs import SpecError
     from autospec.tracking import make_tracker
 
-    try:
-        scenario = load_scenario(args.scenario, seed=args.seed)
-    except SpecError as e:
-        print(f"autospec run: {e}", file=sys.stderr)
+    scenario = _load(args, "run")
+    if scenario is None:
         return 2
     if sys.stderr.isatty():  # progress bars for people, not for logs
         import dataclasses
@@ -80,13 +88,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_show(args: argparse.Namespace) -> int:
     from autospec.plots import show_scenario
-    from autospec.scenario import load_scenario
-    from autospec.specs import SpecError
 
-    try:
-        scenario = load_scenario(args.scenario, seed=args.seed)
-    except SpecError as e:
-        print(f"autospec show: {e}", file=sys.stderr)
+    scenario = _load(args, "show")
+    if scenario is None:
         return 2
     out = Path(args.out) if args.out else Path("runs") / scenario.name / "show"
     for line in show_scenario(scenario, out):

@@ -13,6 +13,7 @@ Writes are atomic, so a run killed at any moment leaves every file either old or
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -49,8 +50,8 @@ class RunOutcome:
     progress: list[dict[str, Any]] = field(default_factory=list)
 
 
-def _path_probability(search: Search, graph: AbstractGraph, path: tuple[str, ...] | None,
-                      outcomes: dict) -> float:
+def _path_probability(path: tuple[str, ...] | None, outcomes: dict) -> float:
+    """Product of the chosen path's edge success estimates (0 without a path)."""
     if path is None:
         return 0.0
     return math.prod(outcomes[(u, v)].p for u, v in zip(path, path[1:]))
@@ -89,8 +90,8 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         raise RunExistsError(f"{out} already holds a run; pass --resume to continue it or choose "
                              f"another --out")
     out.mkdir(parents=True, exist_ok=True)
-    config = scenario.search if refine is None else \
-        type(scenario.search)(**{**scenario.search.to_dict(), "refine": refine})
+    config = scenario.search if refine is None else dataclasses.replace(scenario.search,
+                                                                        refine=refine)
     run_info = {"scenario": scenario.name, "seed": seed, "refine": config.refine,
                 "source": scenario.source, "formula": scenario.formula,
                 "search": config.to_dict(), "train": scenario.train.to_dict()}
@@ -151,8 +152,7 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         "success_ci95": list(composed.success_ci95) if composed else [0.0, 0.0],
         "env_steps": env_steps, "wall_time_s": wall,
         "path": list(final.path) if final.path else None,
-        "path_probability_estimate": _path_probability(search, final.graph, final.path,
-                                                       final.outcomes),
+        "path_probability_estimate": _path_probability(final.path, final.outcomes),
         "edges": [r.to_dict() for r in search.edge_records.values()],
         "refinements": [a.to_dict() for a in search.refinements],
         "soundness": soundness,

@@ -127,8 +127,6 @@ class PassResult:
     restart_with: AbstractGraph | None = None
 
 
-Refiner = Callable[..., Any]
-"""``candidates(graph, edge_key, rollouts, avoid_k=...) -> Iterator[RefinedGraph]``"""
 
 
 class Search:
