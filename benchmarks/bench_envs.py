@@ -187,8 +187,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--numpy-steps", type=int, default=10_000)
     ap.add_argument("--compiled", choices=["none", "largest", "all"], default="largest",
                     help="also time the torch.compile-d dynamics (compiles once per N, 5-30 s)")
-    ap.add_argument("--threads", type=int, default=1,
-                    help="torch intra-op threads (2 threads only help at N >= 65536)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1,
+                    help="torch intra-op threads (default: all cores). Eager ops only split "
+                         "work above 32768 elements, so this matters for the compiled "
+                         "dynamics (one fused OpenMP loop) and for N >= 65536")
     ap.add_argument("--out", default="benchmarks/results/envs.json")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)

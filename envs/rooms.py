@@ -199,7 +199,7 @@ def _step_columns(sx32: torch.Tensor, sy32: torch.Tensor, a0: torch.Tensor, a1: 
 _COMPILED: dict[str, object] = {}
 
 
-def _compiled_step_columns():  # pragma: no cover - exercised by the benchmark, not by tests
+def _compiled_step_columns():
     fn = _COMPILED.get("step")
     if fn is None:
         fn = _COMPILED["step"] = torch.compile(_step_columns, dynamic=False)

@@ -331,6 +331,29 @@ def test_no_rollout_passes_through_a_wall(layout, seed, drift):
                               f"{want[refused][wrongly][0]}"
 
 
+def test_compiled_dynamics_agree_with_eager_and_stay_sound():
+    """The torch.compile-d dynamics take the same decisions as eager (end points equal up to
+    float32 cos/sin rounding) and never step through a wall (one compile, ~10-30 s)."""
+    layout, n = SIXTEEN_ROOMS, 512
+    gen = torch.Generator().manual_seed(3)
+    tables = layout_tensors(layout)
+    rects = ref_rects(layout)
+    s = sample_free(layout, n, gen)
+    for _ in range(25):
+        a = torch.rand(n, 2, generator=gen) * 2 - 1
+        eager = rooms_step(s, a, tables)
+        fast = rooms_step(s, a, tables, compiled=True)
+        moved_e, moved_f = (eager != s).any(-1), (fast != s).any(-1)
+        # decisions may only differ on segments grazing a wall corner (none in practice)
+        assert (moved_e != moved_f).sum() <= 1
+        both = moved_e & moved_f
+        assert torch.allclose(fast[both], eager[both], atol=1e-5)
+        S, E = s.double().numpy(), fast.double().numpy()
+        t = np.linspace(0.0, 1.0, 33)[None, :, None]
+        assert ref_free(S[:, None] + t * (E - S)[:, None], rects).all()
+        s = fast
+
+
 # ---------------------------------------------------------------------- the env
 def test_env_specs_and_keys():
     env = RoomsEnv(NINE_ROOMS, 5)
