@@ -5,8 +5,10 @@
 
 Each (spec, seed, variant) is one real run (``autospec.run``), written to its own folder; the
 script prints a table (mean ± std over seeds) and saves it as JSON and Markdown. Edges get
-40 steps (DiRL used 20 with a longer step; ours move at most one unit and room centres are 10
-apart, so 20 steps cannot cover two rooms).
+60 steps (DiRL used 20 with a longer step; ours move at most one unit and room centres are 10
+apart, so 20 steps cannot cover two rooms, and the detour around R10 in
+``achieve R20 ensuring !R10`` is ~25 units with refused steps against walls on the way: with
+40 steps PPO found it in 1 of 3 seeds, with 60 in 3 of 3).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ name = "{name}"
 kind = "rooms"
 layout = "{layout}"
 start = "R00"
-edge_horizon = 40
+edge_horizon = 60
 task_horizon = {task_horizon}
 [spec]
 formula = "{formula}"
@@ -94,7 +96,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--specs", default="1-5")
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--variants", default="dirl")
-    ap.add_argument("--budget", type=int, default=150_000, help="frames per edge")
+    ap.add_argument("--budget", type=int, default=400_000,
+                    help="frames per edge (edges stop early at 95%% training success)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/dirl_suites")
     args = ap.parse_args(argv)

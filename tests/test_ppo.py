@@ -46,6 +46,8 @@ def test_from_dict_overrides_and_round_trips() -> None:
     ({"num_envs": 3, "frames_per_batch": 100, "minibatch_size": 10}, ["multiple", "num_envs"]),
     ({"activation": "gelu"}, ["'activation'", "tanh"]),
     ({"early_stop_success": 1.5}, ["early_stop_success"]),
+    ({"explore_starts": 1.0}, ["explore_starts"]),
+    ({"restart_after": -1}, ["restart_after"]),
 ])
 def test_from_dict_rejects_bad_tables_with_a_clear_message(table: dict, words: list[str]) -> None:
     with pytest.raises(ConfigError) as err:
@@ -108,6 +110,17 @@ def test_early_stop_when_the_success_target_is_reached() -> None:
     result = PPOLearner(cfg).train(make_env, 100_000, torch.Generator().manual_seed(0))
     assert result.stopped_early
     assert result.env_steps == 2048 and result.curve[-1].success_rate == 1.0
+
+
+def test_networks_restart_after_frames_without_any_success() -> None:
+    make_env = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))  # out of reach
+    cfg = PPOConfig.preset("fast", **SMALL, restart_after=4096)
+    result = PPOLearner(cfg).train(make_env, 5 * 2048, torch.Generator().manual_seed(0))
+    assert result.info["restarts"] == 2          # after frames 4096 and 8192
+    assert result.env_steps == 5 * 2048          # restarts spend the same budget
+    off = PPOLearner(PPOConfig.preset("fast", **SMALL, restart_after=0)).train(
+        make_env, 5 * 2048, torch.Generator().manual_seed(0))
+    assert off.info["restarts"] == 0
 
 
 # ------------------------------------------------------------------------------ policy

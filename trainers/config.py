@@ -168,9 +168,15 @@ class PPOConfig(_ConfigBase):
     """hidden layer widths of the actor and the critic MLPs"""
     activation: str = "tanh"
     """hidden activation: tanh | relu | elu"""
+    explore_starts: float = 0.0
+    """fraction of training episodes that start at a state recent training episodes visited
+    safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
+    restart_after: int = 0
+    """re-initialise the networks (and the optimiser) after this many frames in which no
+    training episode succeeded (0: never); every frame still counts against the budget"""
     early_stop_success: float | None = None
-    """stop once the training success rate of the last `early_stop_window` episodes reaches
-    this (None: always use the whole budget)"""
+    """stop once the training success rate of the last `early_stop_window` episodes (those
+    that began at the edge's own start states) reaches this (None: use the whole budget)"""
     early_stop_window: int = 500
     """episodes the early-stop success rate is taken over (it needs that many finished)"""
     num_threads: int = 1
@@ -201,6 +207,11 @@ class PPOConfig(_ConfigBase):
         if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
             raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
                               f"{self.early_stop_success}")
+        if self.restart_after < 0:
+            raise ConfigError(f"'restart_after' must be >= 0 frames (0: never), got "
+                              f"{self.restart_after}")
+        if not 0.0 <= self.explore_starts < 1.0:
+            raise ConfigError(f"'explore_starts' must lie in [0, 1), got {self.explore_starts}")
 
 
 _ACTIVATIONS = {"tanh", "relu", "elu"}
@@ -210,13 +221,19 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     # minibatch 64, 10 epochs, lr 3e-4 (constant), gamma 0.99, two hidden layers of 64.
     "paper": dict(num_envs=1, frames_per_batch=2048, minibatch_size=64, num_epochs=10,
                   lr=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
-                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
+                  explore_starts=0.0, restart_after=0),
     # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512, a
     # larger constant learning rate. (anneal_lr = true steadied a long 150k-frame run but
     # starved short budgets: an edge that learns at 30k frames without it did not with it.)
+    # Half of the training episodes begin at exploring starts, and the networks restart after
+    # 100k frames without a single success: on 9-rooms `achieve R20 ensuring !R10` PPO alone
+    # stops in front of R10 (0 of 3 seeds), exploring starts find the detour in 6 of 7 seeds,
+    # and with the restarts in 5 of 5 (those that had failed or were slow included).
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
-                 entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64)),
+                 entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
+                 explore_starts=0.5, restart_after=100_000),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 

@@ -30,6 +30,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from .config import PPOConfig
+from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
                        torch_threads)
 
@@ -70,17 +71,37 @@ def make_value(obs_dim: int, hidden_sizes: Sequence[int] = (64, 64),
 class SuccessTracker:
     """Per-batch and rolling success rates of finished training episodes (no Python loops)."""
 
-    def __init__(self, window: int) -> None:
+    def __init__(self, window: int, starts: ExploringStarts | None = None) -> None:
         self.window = window
         self.recent = torch.zeros(0, dtype=torch.bool)
+        self.starts = starts
+        self._row_own: torch.Tensor | None = None
 
     def update(self, data: TensorDictBase) -> tuple[float | None, int]:
-        """Record the episodes that finished in ``data``; returns (their success rate, count)."""
-        done = data["next", "done"].reshape(-1)
-        outcomes = data["next", "success"].reshape(-1)[done]
+        """Record the episodes that finished in ``data`` ``[num_envs, T]`` and began at the
+        edge's own start states; returns (their success rate, count)."""
+        done = data["next", "done"].reshape(data.shape)
+        if self.starts is not None:
+            done = done & self._own_starts(data)
+        outcomes = data["next", "success"].reshape(data.shape)[done]
         self.recent = torch.cat([self.recent, outcomes])[-self.window:]
         n = int(outcomes.numel())
         return (float(outcomes.float().mean()) if n else None), n
+
+    def _own_starts(self, data: TensorDictBase) -> torch.Tensor:
+        """``[N, T]``: whether the episode each step belongs to began at the edge's own start
+        states (not at an exploring start); carried across batches per env copy."""
+        n, t = data.shape
+        first = data["step_count"].reshape(n, t) == 0
+        value = torch.ones(n, t, dtype=torch.bool)
+        value[first] = ~self.starts.issued_by_pool(data["state"][first])
+        steps = torch.arange(t).expand(n, t)
+        last_start = torch.where(first, steps, -1).cummax(dim=1).values
+        carried = self._row_own if self._row_own is not None else torch.ones(n, dtype=torch.bool)
+        own = torch.where(last_start >= 0, value.gather(1, last_start.clamp(min=0)),
+                          carried[:, None])
+        self._row_own = own[:, -1].clone()
+        return own
 
     @property
     def window_rate(self) -> float | None:
@@ -126,6 +147,7 @@ class PPOLearner:
         cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
+        starts = ExploringStarts.install(env, cfg.explore_starts)
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
         critic = make_value(obs_dim, cfg.hidden_sizes, cfg.activation)
@@ -141,12 +163,24 @@ class PPOLearner:
         collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
                               total_frames=n_batches * cfg.frames_per_batch,
                               auto_register_policy_transforms=False)
-        tracker, curve = SuccessTracker(cfg.early_stop_window), []
+        tracker, curve = SuccessTracker(cfg.early_stop_window, starts), []
         env_steps, stopped, losses = 0, False, {}
+        restarts, last_success = 0, 0
         bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
         for i, data in enumerate(collector):                # data: [num_envs, T]
             env_steps += data.numel()
             curve.append(tracker.point(data, env_steps, clock.seconds()))
+            if starts is not None:
+                starts.observe(data)
+            if bool(data["next", "success"].any()):
+                last_success = env_steps
+            elif cfg.restart_after and env_steps - last_success >= cfg.restart_after:
+                # stuck in a local optimum that never succeeds: fresh weights, same env
+                actor.load_state_dict(self.build_policy(obs_dim, action_dim).state_dict())
+                critic.load_state_dict(
+                    make_value(obs_dim, cfg.hidden_sizes, cfg.activation).state_dict())
+                optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
+                restarts, last_success = restarts + 1, env_steps
             _report(curve[-1], actor, self.on_batch, bar, clock)
             if tracker.reached(cfg.early_stop_success):
                 stopped = True
@@ -167,6 +201,7 @@ class PPOLearner:
         return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
                            wall_time_s=clock.seconds(), stopped_early=stopped,
                            info={"learner": "ppo", "updates": len(curve) - int(stopped),
+                                 "restarts": restarts,
                                  "last_losses": losses, "config": cfg.to_dict()})
 
 

@@ -1,0 +1,83 @@
+"""Exploring starts: begin some training episodes where earlier training episodes have been.
+
+Distance-shaped edge rewards have local optima at walls and in front of avoid regions: in
+9 rooms, ``achieve R20 ensuring !R10`` asks for a detour around the centre of the room in
+between, and a policy that mostly starts at R00 learns to stop in front of it long before it
+ever finds the way round. Starting a fraction of the training episodes from states that
+recent training episodes visited (safely) lets the policy learn the second half of the detour
+from there, and the first half afterwards — a reverse curriculum that needs no knowledge of
+the task. Evaluation is unaffected: it always starts from the edge's own start states, and
+the early-stop success rate only counts training episodes that started there
+(:meth:`ExploringStarts.issued_by_pool` tells them apart).
+
+Randomness: every draw uses the generator the env passes to its start sampler, so runs stay
+reproducible; the pool itself is filled deterministically (the newest states are kept).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from autospec.envs.samplers import StartSampler
+
+__all__ = ["ExploringStarts"]
+
+
+class ExploringStarts:
+    """A start sampler that replaces a ``fraction`` of the draws of ``base`` by visited states.
+
+    :param base: the edge's own start sampler.
+    :param fraction: probability that one reset starts from the pool (once it is non-empty).
+    :param pool_size: visited states kept (the newest ones).
+    """
+
+    def __init__(self, base: StartSampler, fraction: float, pool_size: int = 8192) -> None:
+        if not 0.0 < fraction < 1.0:
+            raise ValueError(f"ExploringStarts: fraction must lie in (0, 1), got {fraction}")
+        self.base = base
+        self.fraction = float(fraction)
+        self.pool_size = int(pool_size)
+        self.pool: torch.Tensor | None = None
+        self._issued: torch.Tensor | None = None
+
+    @classmethod
+    def install(cls, env: EnvBase, fraction: float) -> "ExploringStarts | None":
+        """Wrap the start sampler of ``env``'s base env (None when ``fraction`` is 0 or the env
+        has no start sampler to wrap)."""
+        base_env = getattr(env, "base_env", env)
+        if fraction <= 0.0 or not hasattr(base_env, "set_start_sampler"):
+            return None
+        starts = cls(base_env.start_sampler, fraction)
+        base_env.set_start_sampler(starts)
+        return starts
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        out = self.base(n, generator).clone()
+        if self.pool is None:
+            return out
+        pick = torch.rand(n, generator=generator) < self.fraction
+        k = int(pick.sum())
+        if k:
+            drawn = self.pool[torch.randint(self.pool.shape[0], (k,), generator=generator)]
+            out[pick] = drawn.to(out.dtype)
+            issued = drawn if self._issued is None else torch.cat((self._issued, drawn))
+            self._issued = issued[-self.pool_size:]
+        return out
+
+    def observe(self, data: TensorDictBase) -> None:
+        """Add the safe, not yet successful next-states of a collected batch to the pool."""
+        nxt = data["next"]
+        keep = ~(nxt["violated"] | nxt["success"]).reshape(-1)
+        states = nxt["state"].reshape(-1, nxt["state"].shape[-1])[keep]
+        if states.shape[0]:
+            pool = states if self.pool is None else torch.cat((self.pool, states))
+            self.pool = pool[-self.pool_size:].clone()
+
+    def issued_by_pool(self, states: torch.Tensor) -> torch.Tensor:
+        """Which of ``states`` ``[k, D]`` (episode start states) came from the pool: ``[k]``."""
+        if self._issued is None or states.shape[0] == 0:
+            return torch.zeros(states.shape[0], dtype=torch.bool)
+        same = (states[:, None, :] == self._issued[None, :, :].to(states.dtype)).all(-1)
+        return same.any(-1)
