@@ -20,12 +20,13 @@ from typing import Any, Callable
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType
 
 from autospec.envs.edge_task import make_edge_env
 from autospec.envs.samplers import StartSampler
 from autospec.io import atomic_torch_save, atomic_write_json, read_json
 from autospec.specs import Region
-from autospec.trainers.evaluate import EvalResult, evaluate
+from autospec.trainers.evaluate import EvalResult, FixedModePolicy, evaluate_best_mode
 from autospec.trainers.protocol import EdgeLearner, env_dims
 from autospec.world import World, sampler_fingerprint
 
@@ -86,10 +87,19 @@ class EdgeOutcome:
     """env steps spent by the evaluation that produced ``evaluation`` in THIS process"""
     reloaded: bool = False
     info: dict[str, Any] = field(default_factory=dict)
+    deterministic: bool = True
+    """whether the edge acts with its mean action (else it samples; see evaluate_best_mode)"""
 
     @property
     def p(self) -> float:
         return self.evaluation.p
+
+    @property
+    def actor(self) -> TensorDictModule:
+        """The policy as the edge was evaluated: sampling wrapped in a fixed mode if needed."""
+        if self.deterministic:
+            return self.policy
+        return FixedModePolicy(self.policy, ExplorationType.RANDOM)
 
 
 class EdgeCache:
@@ -126,12 +136,13 @@ class EdgeCache:
             t0 = time.perf_counter()
             result = self.learner.train(make_env, self.budget, self._generator(key, "train"))
             wall = time.perf_counter() - t0
-            ev = evaluate(result.policy, make_env, self.eval_episodes,
-                          generator=self._generator(key, "eval"))
+            ev, deterministic, eval_steps = evaluate_best_mode(
+                result.policy, make_env, self.eval_episodes,
+                generator=self._generator(key, "eval"))
             outcome = EdgeOutcome(key, result.policy, ev, result.env_steps, wall,
-                                  [c.to_dict() for c in result.curve], ev.env_steps,
-                                  info=dict(result.info))
-            self.env_steps += result.env_steps + ev.env_steps
+                                  [c.to_dict() for c in result.curve], eval_steps,
+                                  info=dict(result.info), deterministic=deterministic)
+            self.env_steps += result.env_steps + eval_steps
             self._save(outcome, make_env)
         else:
             self.env_steps += outcome.eval_steps
@@ -152,7 +163,7 @@ class EdgeCache:
             "key": outcome.key, "obs_dim": obs_dim, "action_dim": action_dim,
             "train_steps": outcome.train_steps, "train_wall_s": outcome.train_wall_s,
             "curve": outcome.curve, "evaluation": outcome.evaluation.summary(),
-            "info": outcome.info})
+            "deterministic": outcome.deterministic, "info": outcome.info})
 
     def _load(self, key: str, make_env: Callable[[int], EnvBase]) -> EdgeOutcome | None:
         policy_path, meta_path = self._paths(key)
@@ -161,6 +172,8 @@ class EdgeCache:
         meta = read_json(meta_path)
         policy = self.learner.build_policy(meta["obs_dim"], meta["action_dim"])
         policy.load_state_dict(torch.load(policy_path, weights_only=True))
-        ev = evaluate(policy, make_env, self.eval_episodes, generator=self._generator(key, "eval"))
+        ev, deterministic, eval_steps = evaluate_best_mode(
+            policy, make_env, self.eval_episodes, generator=self._generator(key, "eval"))
         return EdgeOutcome(key, policy, ev, meta["train_steps"], meta["train_wall_s"],
-                           meta["curve"], ev.env_steps, reloaded=True, info=meta.get("info", {}))
+                           meta["curve"], eval_steps, reloaded=True, info=meta.get("info", {}),
+                           deterministic=deterministic)

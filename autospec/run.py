@@ -135,7 +135,7 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
 
     composed = None
     if final.path is not None:
-        policies = {k: o.policy for k, o in final.outcomes.items()}
+        policies = {k: o.actor for k, o in final.outcomes.items()}
         gen = torch.Generator().manual_seed(seed * 7919 + 17)
         composed = evaluate_composed(world, final.graph, final.path, policies, scenario.spec,
                                      config.final_episodes, gen)

@@ -153,3 +153,51 @@ def test_evaluate_on_a_nine_rooms_edge() -> None:
     # a policy that walks into the wall never arrives: every episode is truncated
     stuck = evaluate(constant_policy((1.0, 0.5)), make_env, 100)     # along +y, into the wall
     assert stuck.p == 0.0 and stuck.valid_steps == stuck.env_steps == 2000
+
+
+# ------------------------------------------------------------------------------ modes
+def _hesitant_actor():
+    """Mean action: speed ~0 (stays); sampled actions: often fast along +x."""
+    from autospec.trainers import make_actor
+    actor = make_actor(4, 2)
+    with torch.no_grad():
+        last = actor.module[0].module[0][-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([-3.0, 0.0, 1.5, -2.0]))  # loc (v, theta), raw scales
+    return actor
+
+
+def test_evaluate_best_mode_falls_back_to_sampling_when_the_mean_action_is_stuck() -> None:
+    from autospec.envs.edge_task import make_edge_env
+    from autospec.envs.layouts import NINE_ROOMS
+    from autospec.envs.rooms import RoomsEnv
+    from autospec.envs.samplers import FixedSampler
+    from autospec.trainers import evaluate_best_mode
+
+    def make_env(n):  # one step of +0.6 in x enters the centre of room (1, 0)
+        return make_edge_env(RoomsEnv(NINE_ROOMS, n), NINE_ROOMS.room_centre(1, 0),
+                             start_sampler=FixedSampler(torch.tensor([12.4, 4.0])), horizon=20)
+
+    actor = _hesitant_actor()
+    det = evaluate(actor, make_env, 200)
+    ev, deterministic, steps = evaluate_best_mode(actor, make_env, 200)
+    assert det.p == 0.0 and not deterministic and ev.p > 0.8
+    assert steps == det.env_steps + ev.env_steps
+    # an edge that always succeeds deterministically is evaluated once
+    good = constant_policy([1.0, 0.0])
+    ev2, det2, steps2 = evaluate_best_mode(good, make_env, 50)
+    assert det2 and ev2.p == 1.0 and steps2 == ev2.env_steps
+
+
+def test_fixed_mode_policy_samples_inside_a_deterministic_context() -> None:
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+    from autospec.trainers import FixedModePolicy
+
+    actor = _hesitant_actor()
+    obs = TensorDict({"observation": torch.zeros(256, 4)}, batch_size=[256])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        mean = actor(obs.clone())["action"]
+        sampled = FixedModePolicy(actor, ExplorationType.RANDOM)(obs.clone())["action"]
+    assert torch.allclose(mean, mean[:1].expand_as(mean))
+    assert sampled[:, 0].std() > 0.1

@@ -18,14 +18,15 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from .protocol import MakeEnv, draw_seed, torch_threads
 
-__all__ = ["EvalResult", "evaluate", "wilson_interval", "episode_view", "find_horizon"]
+__all__ = ["EvalResult", "evaluate", "evaluate_best_mode", "FixedModePolicy", "wilson_interval",
+           "episode_view", "find_horizon"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -188,3 +189,39 @@ def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
                       success=success, violated=violated, lengths=mask.sum(dim=1),
                       start_states=episodes["start_state"][:, 0],
                       arrival_states=end_states[success], end_states=end_states)
+
+
+class FixedModePolicy(TensorDictModuleBase):
+    """``policy`` run under a fixed exploration type, whatever the caller's context (so a
+    composed policy evaluated deterministically can still sample one stage's actions)."""
+
+    def __init__(self, policy: TensorDictModule, mode: ExplorationType) -> None:
+        super().__init__()
+        self.policy = policy
+        self.mode = mode
+        self.in_keys = list(policy.in_keys)
+        self.out_keys = list(policy.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with set_exploration_type(self.mode):
+            return self.policy(tensordict)
+
+
+def evaluate_best_mode(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
+                       generator: torch.Generator | None = None,
+                       num_threads: int = 1) -> tuple[EvalResult, bool, int]:
+    """Evaluate deterministically and, unless every episode succeeded, also with sampled actions.
+
+    A deterministic policy (the mean action) is usually the better one, but not always: one
+    that learned to slide off a wall by the noise of its actions can get stuck on the mean.
+    Returns ``(the better evaluation, whether it is the deterministic one, env steps of both)``;
+    ties go to the deterministic policy.
+    """
+    generator = generator if generator is not None else torch.Generator().manual_seed(0)
+    det = evaluate(policy, make_env, n, generator=generator, num_threads=num_threads)
+    if det.successes == n:
+        return det, True, det.env_steps
+    sampled = evaluate(policy, make_env, n, generator=generator, deterministic=False,
+                       num_threads=num_threads)
+    steps = det.env_steps + sampled.env_steps
+    return (sampled, False, steps) if sampled.p > det.p else (det, True, steps)
