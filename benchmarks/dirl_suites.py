@@ -21,6 +21,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from autospec.sweep import parse_seeds
+
 SCENARIO = """
 name = "{name}"
 [env]
@@ -43,13 +45,6 @@ early_stop_success = 0.95
 
 LAYOUTS = {"9rooms": ("nine_rooms", 150), "16rooms": ("sixteen_rooms", 180)}
 
-
-def _ints(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b or a) + 1))
-    return out
 
 
 def scenario_text(suite: str, index: int, budget: int) -> str:
@@ -101,12 +96,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/dirl_suites")
     args = ap.parse_args(argv)
-    trials = [(args.suite, i, s, v, args.budget, args.out) for i in _ints(args.specs)
-              for v in args.variants.split(",") for s in _ints(args.seeds)]
+    trials = [(args.suite, i, s, v, args.budget, args.out) for i in parse_seeds(args.specs)
+              for v in args.variants.split(",") for s in parse_seeds(args.seeds)]
     with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(_trial, trials))
     rows = []
-    for i in _ints(args.specs):
+    for i in parse_seeds(args.specs):
         for v in args.variants.split(","):
             rs = [r for t, r in zip(trials, results) if t[1] == i and t[3] == v]
             rows.append({
