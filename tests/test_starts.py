@@ -17,10 +17,12 @@ from autospec.trainers.starts import ExploringStarts
 ORIGIN = torch.tensor([4.0, 4.0])
 
 
-def _batch(states: torch.Tensor, violated=None, success=None) -> TensorDict:
+def _batch(states: torch.Tensor, violated=None, success=None, before=None) -> TensorDict:
     n, t, d = states.shape
     false = torch.zeros(n, t, 1, dtype=torch.bool)
-    return TensorDict({"next": {"state": states,
+    before = states - 0.5 if before is None else before  # the states the steps started from
+    return TensorDict({"state": before,
+                       "next": {"state": states,
                                 "violated": false if violated is None else violated,
                                 "success": false.clone() if success is None else success}},
                       batch_size=[n, t])
@@ -56,6 +58,15 @@ def test_violating_and_successful_states_never_enter_the_pool():
     starts.observe(_batch(states, violated, success))
     # the newest 3 of the 4 admissible states are kept
     assert torch.equal(starts.pool, states[0, 3:])
+
+
+def test_refused_steps_do_not_enter_the_pool():
+    starts = ExploringStarts(FixedSampler(ORIGIN), 0.5)
+    states = torch.arange(8.0).reshape(1, 4, 2)
+    before = states.clone()
+    before[0, 1] -= 1.0                                # only the second step moved
+    starts.observe(_batch(states, before=before))
+    assert torch.equal(starts.pool, states[0, 1:2])
 
 
 def test_same_generator_same_draws():

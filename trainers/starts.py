@@ -67,10 +67,17 @@ class ExploringStarts:
         return out
 
     def observe(self, data: TensorDictBase) -> None:
-        """Add the safe, not yet successful next-states of a collected batch to the pool."""
+        """Add the safe, not yet successful next-states of a collected batch to the pool.
+
+        States the step did not change (a refused step, e.g. against a wall) are left out: they
+        add nothing new, and one of them may be an own start state, which must stay
+        recognisable as such (:meth:`issued_by_pool`).
+        """
         nxt = data["next"]
-        keep = ~(nxt["violated"] | nxt["success"]).reshape(-1)
-        states = nxt["state"].reshape(-1, nxt["state"].shape[-1])[keep]
+        dim = nxt["state"].shape[-1]
+        moved = (data["state"] != nxt["state"]).reshape(-1, dim).any(-1)
+        keep = ~(nxt["violated"] | nxt["success"]).reshape(-1) & moved
+        states = nxt["state"].reshape(-1, dim)[keep]
         if states.shape[0]:
             pool = states if self.pool is None else torch.cat((self.pool, states))
             self.pool = pool[-self.pool_size:].clone()
