@@ -187,7 +187,9 @@ def test_ppo_on_the_whole_task_improves_success():
         return RoomsEnv(L, n)
 
     horizon = 30
-    cfg = PPOConfig.preset("fast", num_envs=128, frames_per_batch=4096, minibatch_size=1024)
+    # plain PPO (no exploring starts or restarts), the setting the numbers above were taken in
+    cfg = PPOConfig.preset("fast", num_envs=128, frames_per_batch=4096, minibatch_size=1024,
+                           explore_starts=0.0, restart_after=0)
     obs_dim = 2 + len(graph.vertices) + len(graph.edges)
     before = evaluate_monolithic(make_actor(obs_dim, 2), make, graph, spec, horizon, 200,
                                  torch.Generator().manual_seed(1))
