@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--specs", default="1-5")
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--variants", default="dirl")
-    ap.add_argument("--budget", type=int, default=400_000,
+    ap.add_argument("--budget", type=int, default=600_000,
                     help="frames per edge (edges stop early at 95%% training success)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/dirl_suites")
