@@ -7,8 +7,8 @@ Each (spec, seed, variant) is one real run (``autospec.run``), written to its ow
 script prints a table (mean ± std over seeds) and saves it as JSON and Markdown. Edges get
 60 steps (DiRL used 20 with a longer step; ours move at most one unit and room centres are 10
 apart, so 20 steps cannot cover two rooms, and the detour around R10 in
-``achieve R20 ensuring !R10`` is ~25 units with refused steps against walls on the way: with
-40 steps PPO found it in 1 of 3 seeds, with 60 in 3 of 3).
+``achieve R20 ensuring !R10`` is ~25 units, with refused steps against walls on the way,
+which 40 steps rarely leave room for).
 """
 
 from __future__ import annotations

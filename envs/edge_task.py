@@ -118,14 +118,8 @@ class EdgeReward:
     """Added on the step that reaches the target (safely)."""
     violation_penalty: float | None = None
     """Subtracted on the step that leaves the safety region; None: the horizon."""
-    shaping: str = "robustness"
-    """The target term: ``"robustness"`` (its clamped value after each step) or ``"progress"``
-    (its change over the step, a potential-based shaping that sums to the total progress)."""
 
     def __post_init__(self) -> None:
-        if self.shaping not in ("robustness", "progress"):
-            raise ValueError(f"EdgeReward.shaping must be 'robustness' or 'progress', got "
-                             f"{self.shaping!r}")
         if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
         for what in ("success_bonus", "violation_penalty"):
@@ -158,8 +152,7 @@ class EdgeTaskTransform(Transform):
     """
 
     def __init__(self, target: Region, safety: Region, state_dim: int, *, scale: float,
-                 success_bonus: float, violation_penalty: float,
-                 shaping: str = "robustness") -> None:
+                 success_bonus: float, violation_penalty: float) -> None:
         super().__init__(in_keys=["state", "observation"],
                          out_keys=["observation", "reward", "success", "violated"])
         target.check_state_dim(state_dim, where="edge target")
@@ -170,7 +163,6 @@ class EdgeTaskTransform(Transform):
         self.scale = float(scale)
         self.success_bonus = float(success_bonus)
         self.violation_penalty = float(violation_penalty)
-        self.shaping = shaping
         self.anchor = target_anchor(target, state_dim)
         self.num_features = num_target_features(state_dim)
 
@@ -193,11 +185,8 @@ class EdgeTaskTransform(Transform):
         safe = self.safety.robustness(state) > 0
         success = (rho > 0) & safe
         violated = ~safe
-        term = rho.clamp(-self.scale, self.scale) / self.scale
-        if self.shaping == "progress":
-            before = self.target.robustness(tensordict.get("state"))
-            term = term - before.clamp(-self.scale, self.scale) / self.scale
-        reward = term + self.success_bonus * success - self.violation_penalty * violated
+        reward = (rho.clamp(-self.scale, self.scale) / self.scale
+                  + self.success_bonus * success - self.violation_penalty * violated)
         end = (success | violated).unsqueeze(-1)
         next_tensordict.set("reward", reward.unsqueeze(-1).to(torch.float32))
         next_tensordict.set("success", success.unsqueeze(-1))
@@ -267,6 +256,5 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
     scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
     task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
-                             success_bonus=reward.success_bonus, violation_penalty=penalty,
-                             shaping=reward.shaping)
+                             success_bonus=reward.success_bonus, violation_penalty=penalty)
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))

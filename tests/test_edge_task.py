@@ -152,16 +152,6 @@ def test_reward_parameters_are_used_and_checked():
         EdgeReward(scale=0.0)
 
 
-def test_progress_shaping_rewards_the_change_of_robustness():
-    # from (4, 4) towards R10 = [13, 15] x [3, 5] along +x, 0.5 per step (the zero action)
-    env = edge_env(n=1, start=FixedSampler(torch.tensor([4.0, 4.0])),
-                   reward=EdgeReward(shaping="progress"))
-    r = env.rollout(3, Constant([0.0, 0.0]))["next", "reward"].flatten()
-    assert r.tolist() == pytest.approx([0.5 / DIAMETER] * 3, abs=1e-5)
-    with pytest.raises(ValueError, match="shaping"):
-        EdgeReward(shaping="distance")
-
-
 def test_start_sampler_is_installed_on_the_base_env():
     states = torch.tensor([[24.0, 24.0], [14.0, 24.0]])
     env = edge_env(n=64, target=R20, start=StateSetSampler(states))

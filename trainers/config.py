@@ -227,9 +227,9 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     # larger constant learning rate. (anneal_lr = true steadied a long 150k-frame run but
     # starved short budgets: an edge that learns at 30k frames without it did not with it.)
     # Half of the training episodes begin at exploring starts, and the networks restart after
-    # 100k frames without a single success: on 9-rooms `achieve R20 ensuring !R10` PPO alone
-    # stops in front of R10 (0 of 3 seeds), exploring starts find the detour in 6 of 7 seeds,
-    # and with the restarts in 5 of 5 (those that had failed or were slow included).
+    # 100k frames without a single success: without them PPO stops in front of R10 on 9-rooms
+    # `achieve R20 ensuring !R10`; with them 10 of 10 seeds reach p = 1.0
+    # (benchmarks/bench_avoid_edge.py, whose --variants plain,explore,fast compares the three).
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),

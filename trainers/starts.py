@@ -86,5 +86,19 @@ class ExploringStarts:
         """Which of ``states`` ``[k, D]`` (episode start states) came from the pool: ``[k]``."""
         if self._issued is None or states.shape[0] == 0:
             return torch.zeros(states.shape[0], dtype=torch.bool)
-        same = (states[:, None, :] == self._issued[None, :, :].to(states.dtype)).all(-1)
-        return same.any(-1)
+        return torch.isin(_row_keys(states), _row_keys(self._issued))
+
+
+_MIX = 0x9E3779B97F4A7C15 - 2**64  # odd 64-bit constant (as a signed int64)
+
+
+def _row_keys(states: torch.Tensor) -> torch.Tensor:
+    """One int64 per row from the float32 bit patterns (wrapping multiply-add), so that rows are
+    matched with a sort-based ``isin`` instead of a rows x pool comparison. Distinct rows
+    collide with probability ~2^-64 per pair; a collision would only drop one episode from the
+    early-stop count."""
+    bits = states.to(torch.float32).contiguous().view(torch.int32).to(torch.int64)
+    key = torch.zeros(bits.shape[0], dtype=torch.int64)
+    for j in range(bits.shape[1]):     # over state dims (2 or 3), not over rows
+        key = key * _MIX + bits[:, j]
+    return key
