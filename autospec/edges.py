@@ -10,6 +10,7 @@ learned, and a resumed run finds it there.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -22,7 +23,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 
-from autospec.envs.edge_task import make_edge_env
+from autospec.envs.edge_task import EdgeReward, make_edge_env
 from autospec.envs.samplers import StartSampler
 from autospec.io import atomic_torch_save, atomic_write_json, read_json
 from autospec.specs import Region
@@ -54,13 +55,17 @@ class EdgeTask:
     target: Region
     safety: Region
     horizon: int
+    reward: EdgeReward = EdgeReward()
 
     def key(self, learner: EdgeLearner, seed: int) -> str:
         h = hashlib.sha256()
-        for part in (sampler_fingerprint(self.start),
-                     json.dumps(self.target.to_dict(), sort_keys=True),
-                     json.dumps(self.safety.to_dict(), sort_keys=True),
-                     str(self.horizon), learner_fingerprint(learner), str(seed)):
+        parts = [sampler_fingerprint(self.start),
+                 json.dumps(self.target.to_dict(), sort_keys=True),
+                 json.dumps(self.safety.to_dict(), sort_keys=True),
+                 str(self.horizon), learner_fingerprint(learner), str(seed)]
+        if self.reward != EdgeReward():      # keys of default-reward tasks stay as they were
+            parts.append(json.dumps(dataclasses.asdict(self.reward), sort_keys=True))
+        for part in parts:
             h.update(part.encode())
             h.update(b"|")
         return h.hexdigest()[:20]
@@ -69,7 +74,7 @@ class EdgeTask:
         """``make_env(n)`` for learners and evaluation."""
         def make_env(n: int) -> EnvBase:
             return make_edge_env(world.make_base_env(n), self.target, self.safety, self.start,
-                                 self.horizon)
+                                 self.horizon, reward=self.reward)
         return make_env
 
 

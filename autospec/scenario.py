@@ -26,6 +26,8 @@
 
     [search]                              # autospec.search.SearchConfig fields
     [train]                               # autospec.trainers.config.PPOConfig (preset = "fast")
+    [reward]                              # autospec.envs.edge_task.EdgeReward of every edge:
+                                          #   scale, success_bonus, violation_penalty
 
 Every error names the file, the key and the problem (``SpecError``).
 """
@@ -33,10 +35,11 @@ Every error names the file, the key and the problem (``SpecError``).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+from autospec.envs.edge_task import EdgeReward
 from autospec.search import SearchConfig
 from autospec.specs import Ball, Box, Named, Polytope, Region, SpecError, parse, parse_predicate
 from autospec.specs.graph import AbstractGraph, compile_graph
@@ -102,6 +105,8 @@ class Scenario:
     seed: int = 0
     """the instance seed of generated worlds"""
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
+    reward: EdgeReward = EdgeReward()
+    """the shaped reward of every edge task (``[reward]``)"""
 
     @property
     def graph(self) -> AbstractGraph:
@@ -215,7 +220,7 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SpecError(f"invalid TOML: {e}", source=source) from None
-    allowed = {"name", "description", "env", "regions", "spec", "search", "train"}
+    allowed = {"name", "description", "env", "regions", "spec", "search", "train", "reward"}
     extra = sorted(set(raw) - allowed)
     if extra:
         raise _err(source, "(top level)", f"unknown key(s) {extra}; known: {sorted(allowed)}")
@@ -257,11 +262,26 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
                                     path=f"{source}: [train]")
     except ConfigError as e:
         raise SpecError(str(e)) from None
+    reward = _reward(_table(raw, "reward", source, required=False), source)
     name = raw.get("name", default_name)
     if not isinstance(name, str):
         raise _err(source, "name", "expected a string")
     return Scenario(name, str(raw.get("description", "")), source, env, regions, spec, formula,
-                    search, train, seed, raw)
+                    search, train, seed, raw, reward)
+
+
+def _reward(table: dict[str, Any], source: str) -> EdgeReward:
+    """The ``[reward]`` table as an :class:`EdgeReward` (numbers only, known keys only)."""
+    known = [f.name for f in fields(EdgeReward)]
+    for key, v in table.items():
+        if key not in known:
+            raise _err(source, f"[reward].{key}", f"unknown key; known: {known}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise _err(source, f"[reward].{key}", f"expected a number, got {v!r}")
+    try:
+        return EdgeReward(**{k: float(v) for k, v in table.items()})
+    except ValueError as e:
+        raise _err(source, "[reward]", str(e)) from None
 
 
 def scenario_dir() -> Path:

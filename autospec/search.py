@@ -150,7 +150,8 @@ class Search:
 
     # ------------------------------------------------------------------ edges
     def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeOutcome:
-        task = EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon)
+        task = EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon,
+                        self.world.edge_reward)
         before = self.cache.env_steps
         out = self.cache.get(task)
         if out.key not in self.edge_records:

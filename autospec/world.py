@@ -15,6 +15,7 @@ from typing import Any, Callable
 import torch
 from torchrl.envs import EnvBase
 
+from autospec.envs.edge_task import EdgeReward
 from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler
 from autospec.specs import Region
 
@@ -41,6 +42,8 @@ class World:
     """named regions of the world, for drawings"""
     draw: Callable[..., Any] | None = None
     """``draw(ax, regions=..., trajectories=..., success=...)``: a picture of the world"""
+    edge_reward: EdgeReward = EdgeReward()
+    """the shaped reward of every edge task (the scenario's ``[reward]`` table)"""
 
 
 def sampler_fingerprint(sampler: StartSampler) -> str:

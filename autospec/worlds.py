@@ -117,7 +117,7 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
             return plot_rooms(layout, ax=ax, **kw)
 
         return World(f"{kind}:{layout.name}", make_rooms, initial, 2, edge_h, task_h,
-                     tuple(regions.items()), draw)
+                     tuple(regions.items()), draw, scenario.reward)
     if kind in ("point3d", "panda"):
         from autospec.envs.panda import make_panda_wall_env
 
@@ -134,5 +134,6 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
 
             return draw_arm_world(ax=ax, **kw)
 
-        return World(kind, make_arm, initial, 3, edge_h, task_h, tuple(regions.items()), draw_arm)
+        return World(kind, make_arm, initial, 3, edge_h, task_h, tuple(regions.items()), draw_arm,
+                     scenario.reward)
     raise SpecError(f"[env].kind: unsupported kind {kind!r}", source=source)

@@ -48,6 +48,8 @@ def test_from_dict_overrides_and_round_trips() -> None:
     ({"early_stop_success": 1.5}, ["early_stop_success"]),
     ({"explore_starts": 1.0}, ["explore_starts"]),
     ({"restart_after": -1}, ["restart_after"]),
+    ({"give_up_after": -2}, ["give_up_after"]),
+    ({"early_stop_check": -1}, ["early_stop_check"]),
 ])
 def test_from_dict_rejects_bad_tables_with_a_clear_message(table: dict, words: list[str]) -> None:
     with pytest.raises(ConfigError) as err:
@@ -109,7 +111,32 @@ def test_early_stop_when_the_success_target_is_reached() -> None:
     cfg = PPOConfig.preset("fast", **SMALL, early_stop_success=0.95, early_stop_window=100)
     result = PPOLearner(cfg).train(make_env, 100_000, torch.Generator().manual_seed(0))
     assert result.stopped_early
-    assert result.env_steps == 2048 and result.curve[-1].success_rate == 1.0
+    assert result.curve[-1].success_rate == 1.0
+    # the fast preset confirms the window with a fresh batched check before stopping
+    (check,) = result.info["early_stop_checks"]
+    assert check["p"] >= 0.95 and cfg.early_stop_check == 256
+    assert result.env_steps == 2048 + result.info["check_steps"]
+    assert result.info["check_steps"] >= 256 * 20 // 20      # >= one step per episode
+
+
+def test_early_stop_goes_on_when_the_fresh_check_falls_short() -> None:
+    # the training episodes all succeed, but the check's env (built with the check size)
+    # asks for an unreachable target: the learner must not stop, and it re-checks only
+    # after a fresh window
+    easy = toy_edge_factory(target=Box([0.0, 0.0], [4.0, 4.0]))
+    hard = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))
+    cfg = PPOConfig.preset("fast", **SMALL, early_stop_success=0.95, early_stop_window=100,
+                           early_stop_check=64)
+    make_env = lambda n: hard(n) if n == 64 else easy(n)  # noqa: E731
+    result = PPOLearner(cfg).train(make_env, 4 * 2048, torch.Generator().manual_seed(0))
+    assert not result.stopped_early
+    checks = result.info["early_stop_checks"]
+    assert len(checks) == 4 and all(c["p"] == 0.0 for c in checks)
+    assert result.env_steps == 4 * 2048 + result.info["check_steps"]
+    # without the check the window alone stops at the first batch
+    trusting = PPOLearner(cfg.replace(early_stop_check=0)).train(
+        make_env, 4 * 2048, torch.Generator().manual_seed(0))
+    assert trusting.stopped_early and trusting.env_steps == 2048
 
 
 def test_networks_restart_after_frames_without_any_success() -> None:
@@ -121,6 +148,18 @@ def test_networks_restart_after_frames_without_any_success() -> None:
     off = PPOLearner(PPOConfig.preset("fast", **SMALL, restart_after=0)).train(
         make_env, 5 * 2048, torch.Generator().manual_seed(0))
     assert off.info["restarts"] == 0
+
+
+def test_learner_gives_up_after_frames_without_any_success() -> None:
+    make_env = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))  # out of reach
+    cfg = PPOConfig.preset("fast", **SMALL, restart_after=4096, give_up_after=8192)
+    result = PPOLearner(cfg).train(make_env, 50 * 2048, torch.Generator().manual_seed(0))
+    assert result.info["restarts"] == 1 and result.info["gave_up"]
+    assert result.env_steps == 4 * 2048          # restart at 4096, give up at 8192
+    assert not result.stopped_early
+    unlimited = PPOLearner(cfg.replace(give_up_after=0)).train(
+        make_env, 6 * 2048, torch.Generator().manual_seed(0))
+    assert not unlimited.info["gave_up"] and unlimited.env_steps == 6 * 2048
 
 
 # ------------------------------------------------------------------------------ policy

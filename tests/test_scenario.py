@@ -40,6 +40,27 @@ def test_good_scenario_parses():
     assert list(lo) == [20, 0] and list(hi) == [28, 18]
 
 
+def test_reward_table_reaches_every_edge_task():
+    from autospec.edges import EdgeTask
+    from autospec.envs.edge_task import EdgeReward, EdgeTaskTransform
+    from autospec.envs.samplers import RegionSampler
+    from autospec.trainers import PPOLearner
+
+    plain = parse_scenario(GOOD, "good.toml")
+    assert plain.reward == EdgeReward() and plain.world().edge_reward == EdgeReward()
+    sc = parse_scenario(GOOD.replace("[train]", "[reward]\nviolation_penalty = 7\n[train]"))
+    world = sc.world()
+    assert world.edge_reward == EdgeReward(violation_penalty=7.0)
+    S, G = sc.regions["S"], sc.regions["G"]
+    task = EdgeTask(RegionSampler(S.region, 2), G, sc.regions["SAFE"], 20, world.edge_reward)
+    env = task.env_factory(world)(4)
+    (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
+    assert transform.violation_penalty == 7.0
+    default = EdgeTask(task.start, G, sc.regions["SAFE"], 20)
+    learner = PPOLearner()
+    assert task.key(learner, 0) != default.key(learner, 0)   # a different task, a new cache entry
+
+
 def test_default_scenario_parses():
     sc = load_scenario("default")
     assert sc.name == "demo" and len(sc.graph.edges) == 4
@@ -58,6 +79,10 @@ def test_default_scenario_parses():
     (("[spec]", "[spec"), "invalid TOML"),
     (("layout = \"nine_rooms\"", "layout = \"ten_rooms\""), "unknown rooms layout"),
     (("SAFE = { expr = \"!L\" }", "SAFE = { expr = \"!L &\" }"), r"\[regions\].SAFE.expr"),
+    (("[train]", "[reward]\npenalty = 3\n[train]"), r"\[reward\].penalty: unknown key"),
+    (("[train]", "[reward]\nsuccess_bonus = \"big\"\n[train]"),
+     r"\[reward\].success_bonus: expected a number"),
+    (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\]: EdgeReward.scale must be"),
 ])
 def test_bad_scenarios_name_file_key_and_problem(change, message):
     old, new = change

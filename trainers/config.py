@@ -174,11 +174,20 @@ class PPOConfig(_ConfigBase):
     restart_after: int = 0
     """re-initialise the networks (and the optimiser) after this many frames in which no
     training episode succeeded (0: never); every frame still counts against the budget"""
+    give_up_after: int = 0
+    """give up on the edge — stop training and leave the rest of the budget unspent — after
+    this many frames in which no training episode succeeded, restarts or not (0: never)"""
     early_stop_success: float | None = None
     """stop once the training success rate of the last `early_stop_window` episodes (those
     that began at the edge's own start states) reaches this (None: use the whole budget)"""
     early_stop_window: int = 500
     """episodes the early-stop success rate is taken over (it needs that many finished)"""
+    early_stop_check: int = 0
+    """before stopping early, confirm the rate with this many fresh episodes of the current
+    policy from the edge's own start states (one batched rollout, the better of mean and
+    sampled actions); when it falls short, training goes on with an emptied window (0: trust
+    the window). The window lags the policy: failures take a whole horizon to show up, so a
+    policy that just collapsed can still look good there"""
     num_threads: int = 1
     """torch threads while training (0: leave torch's setting); 1 is fastest for small MLPs"""
     progress_bar: bool = False
@@ -207,6 +216,12 @@ class PPOConfig(_ConfigBase):
         if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
             raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
                               f"{self.early_stop_success}")
+        if self.give_up_after < 0:
+            raise ConfigError(f"'give_up_after' must be >= 0 frames (0: never), got "
+                              f"{self.give_up_after}")
+        if self.early_stop_check < 0:
+            raise ConfigError(f"'early_stop_check' must be >= 0 episodes (0: off), got "
+                              f"{self.early_stop_check}")
         if self.restart_after < 0:
             raise ConfigError(f"'restart_after' must be >= 0 frames (0: never), got "
                               f"{self.restart_after}")
@@ -222,7 +237,7 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(num_envs=1, frames_per_batch=2048, minibatch_size=64, num_epochs=10,
                   lr=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                   entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
-                  explore_starts=0.0, restart_after=0),
+                  explore_starts=0.0, restart_after=0, give_up_after=0, early_stop_check=0),
     # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512, a
     # larger constant learning rate. (anneal_lr = true steadied a long 150k-frame run but
     # starved short budgets: an edge that learns at 30k frames without it did not with it.)
@@ -233,7 +248,8 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
-                 explore_starts=0.5, restart_after=100_000),
+                 explore_starts=0.5, restart_after=100_000, give_up_after=400_000,
+                 early_stop_check=256),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 

@@ -30,6 +30,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from .config import PPOConfig
+from .evaluate import evaluate_best_mode
 from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
                        torch_threads)
@@ -103,6 +104,10 @@ class SuccessTracker:
         self._row_own = own[:, -1].clone()
         return own
 
+    def clear(self) -> None:
+        """Forget the recent window (the per-row episode origins are kept)."""
+        self.recent = torch.zeros(0, dtype=torch.bool)
+
     @property
     def window_rate(self) -> float | None:
         """Success rate of the recent window (None before any episode finished)."""
@@ -165,7 +170,8 @@ class PPOLearner:
                               auto_register_policy_transforms=False)
         tracker, curve = SuccessTracker(cfg.early_stop_window, starts), []
         env_steps, stopped, losses = 0, False, {}
-        restarts, last_success = 0, 0
+        restarts, last_success, any_success, gave_up = 0, 0, 0, False
+        checks, check_steps = [], 0
         bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
         for i, data in enumerate(collector):                # data: [num_envs, T]
             env_steps += data.numel()
@@ -173,7 +179,10 @@ class PPOLearner:
             if starts is not None:
                 starts.observe(data)
             if bool(data["next", "success"].any()):
-                last_success = env_steps
+                last_success = any_success = env_steps
+            elif cfg.give_up_after and env_steps - any_success >= cfg.give_up_after:
+                gave_up = True                              # never succeeds: stop spending
+                break
             elif cfg.restart_after and env_steps - last_success >= cfg.restart_after:
                 # stuck in a local optimum that never succeeds: fresh weights, same env
                 actor.load_state_dict(self.build_policy(obs_dim, action_dim).state_dict())
@@ -183,8 +192,17 @@ class PPOLearner:
                 restarts, last_success = restarts + 1, env_steps
             _report(curve[-1], actor, self.on_batch, bar, clock)
             if tracker.reached(cfg.early_stop_success):
-                stopped = True
-                break
+                if not cfg.early_stop_check:
+                    stopped = True
+                    break
+                check, _, steps = evaluate_best_mode(actor, make_env, cfg.early_stop_check,
+                                                     generator=generator)
+                env_steps, check_steps = env_steps + steps, check_steps + steps
+                checks.append({"env_steps": env_steps, "p": check.p})
+                if check.p >= cfg.early_stop_success:
+                    stopped = True
+                    break
+                tracker.clear()                             # judge the next window afresh
             if cfg.anneal_lr:
                 for group in optim.param_groups:
                     group["lr"] = cfg.lr * (1.0 - i / n_batches)
@@ -200,8 +218,9 @@ class PPOLearner:
             bar.close()
         return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
                            wall_time_s=clock.seconds(), stopped_early=stopped,
-                           info={"learner": "ppo", "updates": len(curve) - int(stopped),
-                                 "restarts": restarts,
+                           info={"learner": "ppo", "updates": len(curve) - int(stopped or gave_up),
+                                 "restarts": restarts, "gave_up": gave_up,
+                                 "early_stop_checks": checks, "check_steps": check_steps,
                                  "last_losses": losses, "config": cfg.to_dict()})
 
 
