@@ -109,3 +109,24 @@ def test_tracker_counts_only_episodes_that_began_at_own_starts():
     data2["step_count"] = torch.tensor([[2, 3, 4, 5], [2, 3, 4, 5]]).reshape(n, t, 1)
     _, count2 = tracker.update(data2)
     assert count2 == 2  # only row 1's two ends
+
+
+def test_cell_draws_spread_over_where_training_has_been():
+    # 1000 visited states crowd one corner, 10 lie far away: uniform draws almost never
+    # restart far away, cell draws do so for about half of the pool starts
+    crowd = torch.rand(1000, 2, generator=torch.Generator().manual_seed(0)) * 0.1
+    visited = torch.cat([crowd, 10.0 + crowd[:10]])
+    batch = _batch(visited[None])
+    far = {}
+    for cells in (0, 4):
+        starts = ExploringStarts(FixedSampler(ORIGIN), 0.5, cells=cells)
+        starts.observe(batch)
+        out = starts(4000, torch.Generator().manual_seed(1))
+        pooled = out[starts.issued_by_pool(out)]
+        assert (pooled[:, None] == visited[None]).all(-1).any(-1).all()
+        far[cells] = float((pooled[:, 0] > 5).float().mean())
+    assert far[0] < 0.05 and 0.4 < far[4] < 0.6
+    with pytest.raises(ValueError, match="cells"):
+        ExploringStarts(FixedSampler(ORIGIN), 0.5, cells=-1)
+    with pytest.raises(ConfigError, match="explore_cells"):
+        PPOConfig.preset("fast", explore_cells=-2)

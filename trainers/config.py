@@ -171,6 +171,10 @@ class PPOConfig(_ConfigBase):
     explore_starts: float = 0.0
     """fraction of training episodes that start at a state recent training episodes visited
     safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
+    explore_cells: int = 0
+    """how exploring starts pick a visited state: 0 uniformly; ``G > 0`` a uniform cell of a
+    ``G``-per-dimension grid over the visited states first, then a state in it (spreads the
+    starts over where training has been, not over where it spends most time)"""
     restart_after: int = 0
     """re-initialise the networks (and the optimiser) after this many frames in which no
     training episode succeeded (0: never); every frame still counts against the budget"""
@@ -225,6 +229,9 @@ class PPOConfig(_ConfigBase):
         if self.restart_after < 0:
             raise ConfigError(f"'restart_after' must be >= 0 frames (0: never), got "
                               f"{self.restart_after}")
+        if self.explore_cells < 0:
+            raise ConfigError(f"'explore_cells' must be >= 0 (0: uniform over states), got "
+                              f"{self.explore_cells}")
         if not 0.0 <= self.explore_starts < 1.0:
             raise ConfigError(f"'explore_starts' must lie in [0, 1), got {self.explore_starts}")
 

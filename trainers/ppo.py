@@ -152,7 +152,7 @@ class PPOLearner:
         cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
-        starts = ExploringStarts.install(env, cfg.explore_starts)
+        starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
         critic = make_value(obs_dim, cfg.hidden_sizes, cfg.activation)

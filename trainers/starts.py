@@ -31,27 +31,49 @@ class ExploringStarts:
     :param base: the edge's own start sampler.
     :param fraction: probability that one reset starts from the pool (once it is non-empty).
     :param pool_size: visited states kept (the newest ones).
+    :param cells: 0 draws pool states uniformly; ``G > 0`` draws a *cell* uniformly first —
+        the pool's bounding box cut into ``G`` cells per state dimension — then a state in it
+        (Go-Explore's choice of where to restart): rarely visited places, such as the far end
+        of a corridor in a maze, get as many restarts as the dead end the policy keeps
+        returning to.
     """
 
-    def __init__(self, base: StartSampler, fraction: float, pool_size: int = 8192) -> None:
+    def __init__(self, base: StartSampler, fraction: float, pool_size: int = 8192,
+                 cells: int = 0) -> None:
         if not 0.0 < fraction < 1.0:
             raise ValueError(f"ExploringStarts: fraction must lie in (0, 1), got {fraction}")
+        if cells < 0:
+            raise ValueError(f"ExploringStarts: cells must be >= 0, got {cells}")
         self.base = base
         self.fraction = float(fraction)
         self.pool_size = int(pool_size)
+        self.cells = int(cells)
         self.pool: torch.Tensor | None = None
         self._issued: torch.Tensor | None = None
+        self._by_cell: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     @classmethod
-    def install(cls, env: EnvBase, fraction: float) -> "ExploringStarts | None":
+    def install(cls, env: EnvBase, fraction: float, cells: int = 0) -> "ExploringStarts | None":
         """Wrap the start sampler of ``env``'s base env (None when ``fraction`` is 0 or the env
         has no start sampler to wrap)."""
         base_env = getattr(env, "base_env", env)
         if fraction <= 0.0 or not hasattr(base_env, "set_start_sampler"):
             return None
-        starts = cls(base_env.start_sampler, fraction)
+        starts = cls(base_env.start_sampler, fraction, cells=cells)
         base_env.set_start_sampler(starts)
         return starts
+
+    def _draw_pool(self, k: int, generator: torch.Generator) -> torch.Tensor:
+        """``k`` pool states: uniform over states, or over occupied cells then within one."""
+        assert self.pool is not None
+        if not self.cells:
+            return self.pool[torch.randint(self.pool.shape[0], (k,), generator=generator)]
+        if self._by_cell is None:
+            self._by_cell = _group_by_cell(self.pool, self.cells)
+        order, first, count = self._by_cell
+        cell = torch.randint(first.shape[0], (k,), generator=generator)
+        within = (torch.rand(k, generator=generator) * count[cell]).long()
+        return self.pool[order[first[cell] + within.clamp(max=count[cell] - 1)]]
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
         out = self.base(n, generator).clone()
@@ -60,7 +82,7 @@ class ExploringStarts:
         pick = torch.rand(n, generator=generator) < self.fraction
         k = int(pick.sum())
         if k:
-            drawn = self.pool[torch.randint(self.pool.shape[0], (k,), generator=generator)]
+            drawn = self._draw_pool(k, generator)
             out[pick] = drawn.to(out.dtype)
             issued = drawn if self._issued is None else torch.cat((self._issued, drawn))
             self._issued = issued[-self.pool_size:]
@@ -81,12 +103,28 @@ class ExploringStarts:
         if states.shape[0]:
             pool = states if self.pool is None else torch.cat((self.pool, states))
             self.pool = pool[-self.pool_size:].clone()
+            self._by_cell = None
 
     def issued_by_pool(self, states: torch.Tensor) -> torch.Tensor:
         """Which of ``states`` ``[k, D]`` (episode start states) came from the pool: ``[k]``."""
         if self._issued is None or states.shape[0] == 0:
             return torch.zeros(states.shape[0], dtype=torch.bool)
         return torch.isin(_row_keys(states), _row_keys(self._issued))
+
+
+def _group_by_cell(pool: torch.Tensor, cells: int) -> tuple[torch.Tensor, torch.Tensor,
+                                                             torch.Tensor]:
+    """Pool rows sorted by grid cell (``cells`` per dim over the pool's bounding box): the
+    sort order and, per occupied cell, its first position in that order and its row count."""
+    lo, hi = pool.min(0).values, pool.max(0).values
+    idx = ((pool - lo) / (hi - lo).clamp(min=1e-9) * cells).long().clamp(0, cells - 1)
+    key = torch.zeros(pool.shape[0], dtype=torch.long)
+    for j in range(pool.shape[1]):                # over state dims, not rows
+        key = key * cells + idx[:, j]
+    key, order = torch.sort(key, stable=True)
+    _, count = torch.unique_consecutive(key, return_counts=True)
+    first = torch.cumsum(count, 0) - count
+    return order, first, count
 
 
 _MIX = 0x9E3779B97F4A7C15 - 2**64  # odd 64-bit constant (as a signed int64)
