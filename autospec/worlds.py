@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 __all__ = ["layout_for", "base_regions", "build_world"]
 
 _ROOMS_KEYS = {"kind", "layout", "start", "edge_horizon", "task_horizon", "rows", "cols",
-               "door_width", "blocked", "doors", "room_size", "wall"}
+               "door_width", "blocked", "doors", "room_size", "wall", "action_noise"}
 _OTHER_KEYS = {"kind", "start", "edge_horizon", "task_horizon", "backend", "seed"}
 
 
@@ -109,9 +109,13 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
         else:
             layout = layout_for(env, source)
         initial = RegionSampler(regions[start_name].region, 2)
+        noise = env.get("action_noise", 0.0)
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1:
+            raise SpecError(f"[env].action_noise: expected a number in [0, 1) (the std of the "
+                            f"actuation noise, in action units), got {noise!r}", source=source)
 
         def make_rooms(n: int) -> Any:
-            return RoomsEnv(layout, n, start_sampler=initial)
+            return RoomsEnv(layout, n, start_sampler=initial, action_noise=float(noise))
 
         def draw(ax=None, **kw: Any) -> Any:
             return plot_rooms(layout, ax=ax, **kw)

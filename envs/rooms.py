@@ -266,9 +266,13 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
 
     def __init__(self, layout: RoomsLayout = NINE_ROOMS, num_envs: int = 1, *,
                  start_sampler: StartSampler | None = None, seed: int = 0,
-                 check_starts: bool = True, compile_dynamics: bool = False) -> None:
+                 check_starts: bool = True, compile_dynamics: bool = False,
+                 action_noise: float = 0.0) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"RoomsEnv: num_envs must be a positive int, got {num_envs!r}")
+        if not (isinstance(action_noise, (int, float)) and 0.0 <= action_noise < float("inf")):
+            raise ValueError(f"RoomsEnv: action_noise must be a finite number >= 0, got "
+                             f"{action_noise!r}")
         if not isinstance(layout, RoomsLayout):
             raise TypeError(f"RoomsEnv: layout must be a RoomsLayout, got {type(layout).__name__}")
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
@@ -277,6 +281,9 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
         self.num_envs = num_envs
         self.check_starts = check_starts
         self.compile_dynamics = compile_dynamics
+        self.action_noise = float(action_noise)
+        """std of Gaussian noise added to every action before the move (actuation noise;
+        drawn with :attr:`generator`, clipped back into ``[-1, 1]``); 0: deterministic"""
         self.generator = torch.Generator().manual_seed(int(seed))
         self._sampler: StartSampler = (
             start_sampler if start_sampler is not None
@@ -342,8 +349,11 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
                           batch_size=self.batch_size)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        new = rooms_step(self._state, tensordict.get("action"), self.tables,
-                         compiled=self.compile_dynamics)
+        action = tensordict.get("action")
+        if self.action_noise:
+            noise = torch.randn(action.shape, generator=self.generator) * self.action_noise
+            action = (action + noise.to(action.dtype)).clamp(-1.0, 1.0)
+        new = rooms_step(self._state, action, self.tables, compiled=self.compile_dynamics)
         self._state = new
         false = torch.zeros(self.num_envs, 1, dtype=torch.bool)
         return TensorDict({"state": new, "observation": new.clone(),

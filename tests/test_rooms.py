@@ -384,6 +384,31 @@ def test_same_seed_same_trajectory_and_other_seed_differs():
     assert torch.equal(env.rollout(40)["next", "state"], a)
 
 
+def test_action_noise_perturbs_moves_reproducibly_and_never_crosses_walls():
+    def run(noise, seed=3):
+        env = RoomsEnv(NINE_ROOMS, 256, start_sampler=RegionSampler(room_box(0, 0), 2),
+                       seed=seed, action_noise=noise)
+        td = env.reset()
+        states = [td["state"]]
+        for _ in range(30):                     # always "full speed along +y"
+            td = env.step(td.set("action", torch.tensor([[1.0, 0.5]]).expand(256, 2)))
+            td = td["next"]
+            states.append(td["state"])
+        return torch.stack(states, 1)           # [256, 31, 2]
+
+    still, noisy = run(0.0), run(0.2)
+    assert torch.equal(run(0.2), noisy)             # the env's generator draws the noise
+    assert not torch.equal(run(0.2, seed=4), noisy)
+    step = (still[:, 1:] - still[:, :-1]).norm(dim=-1)
+    assert torch.allclose(step[step > 0], torch.ones(()))  # no noise: exactly the action
+    spread = noisy[:, 1:, 0] - noisy[:, :-1, 0]             # sideways (x) wobble per step
+    assert float(spread.abs().max()) > 0.1
+    tables = layout_tensors(NINE_ROOMS)
+    assert bool(in_free_space(noisy.reshape(-1, 2), tables).all())
+    with pytest.raises(ValueError, match="action_noise"):
+        RoomsEnv(NINE_ROOMS, 2, action_noise=-0.1)
+
+
 def test_partial_reset_touches_only_masked_rows():
     env = RoomsEnv(NINE_ROOMS, 6, start_sampler=RegionSampler(room_box(0, 0), 2), seed=1)
     last = env.rollout(5, auto_reset=False, tensordict=env.reset())[:, -1]["next"]

@@ -61,6 +61,14 @@ def test_reward_table_reaches_every_edge_task():
     assert task.key(learner, 0) != default.key(learner, 0)   # a different task, a new cache entry
 
 
+def test_action_noise_reaches_the_rooms_env_and_is_checked():
+    sc = parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 0.1'))
+    assert sc.world().make_base_env(2).action_noise == 0.1
+    bad = parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 2'), "n.toml")
+    with pytest.raises(SpecError, match=r"n.toml.*\[env\].action_noise"):
+        bad.world()
+
+
 def test_default_scenario_parses():
     sc = load_scenario("default")
     assert sc.name == "demo" and len(sc.graph.edges) == 4
