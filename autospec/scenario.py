@@ -214,7 +214,7 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
 
     ``seed`` picks the instance of generated worlds (gridworld100) unless ``[env].seed`` does.
     """
-    from autospec.worlds import base_regions, layout_for
+    from autospec.worlds import arm_default_regions, base_regions, layout_for
 
     try:
         raw = tomllib.loads(text)
@@ -240,6 +240,8 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
             if e.source is not None:
                 raise
             raise _err(source, f"[regions].{name}", e.message) from None
+    for name, default in arm_default_regions(env).items():
+        regions.setdefault(name, default)
     start = env.get("start")
     if start is not None and start not in regions:
         raise _err(source, "[env].start", f"unknown region {start!r}; defined: {sorted(regions)}")

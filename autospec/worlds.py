@@ -18,6 +18,9 @@ __all__ = ["layout_for", "base_regions", "build_world"]
 _ROOMS_KEYS = {"kind", "layout", "start", "edge_horizon", "task_horizon", "rows", "cols",
                "door_width", "blocked", "doors", "room_size", "wall", "action_noise"}
 _OTHER_KEYS = {"kind", "start", "edge_horizon", "task_horizon", "backend", "seed"}
+_ARM_KEYS = _OTHER_KEYS | {"wall"}
+ARM_DEFAULT_REGIONS = ("START", "RED", "GREEN")
+"""panda_wall regions a point3d/panda scenario may define itself (else the built-in ones)"""
 
 
 def _check_keys(env: Mapping[str, Any], allowed: set[str], source: str) -> None:
@@ -43,7 +46,7 @@ def layout_for(env: Mapping[str, Any], source: str, seed: int = 0) -> "RoomsLayo
         _check_keys(env, _OTHER_KEYS, source)
         return _gridworld(int(env.get("seed", seed))).layout
     if kind != "rooms":
-        _check_keys(env, _OTHER_KEYS, source)
+        _check_keys(env, _ARM_KEYS if kind in ("point3d", "panda") else _OTHER_KEYS, source)
         return None
     _check_keys(env, _ROOMS_KEYS, source)
     try:
@@ -77,13 +80,41 @@ def base_regions(env: Mapping[str, Any], source: str, seed: int = 0) -> dict[str
     if kind == "gridworld100":
         return dict(_gridworld(int(env.get("seed", seed))).regions)
     if kind in ("point3d", "panda"):
-        from autospec.envs.panda import panda_wall_task
-
-        task = panda_wall_task()
-        out = {n: (r if isinstance(r, Named) else Named(n, r)) for n, r in task.regions.items()}
-        out["START"] = Named("START", task.start)
-        return out
+        return {"WALL": Named("WALL", _arm_wall(env, source))}
     return {}
+
+
+def arm_default_regions(env: Mapping[str, Any]) -> dict[str, Named]:
+    """The built-in ``START``, ``RED``, ``GREEN`` of panda_wall (for point3d/panda scenarios
+    whose ``[regions]`` table leaves them out); ``{}`` for other kinds."""
+    if env.get("kind") not in ("point3d", "panda"):
+        return {}
+    from autospec.envs.panda import panda_wall_task
+
+    task = panda_wall_task()
+    regions = {**task.regions, "START": task.start}
+    return {n: Named(n, regions[n]) for n in ARM_DEFAULT_REGIONS}
+
+
+def _arm_wall(env: Mapping[str, Any], source: str) -> Any:
+    """``[env].wall = [[x, y, z], [x, y, z]]`` as a Box (default: the built-in WALL)."""
+    from autospec.envs.panda import panda_wall_task
+    from autospec.specs import Box
+
+    _check_keys(env, _ARM_KEYS, source)
+    v = env.get("wall")
+    if v is None:
+        return panda_wall_task().regions["WALL"]
+    ok = (isinstance(v, list) and len(v) == 2 and all(
+        isinstance(c, list) and len(c) == 3 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in c) for c in v))
+    if not ok:
+        raise SpecError(f"[env].wall: expected [[x, y, z], [x, y, z]] (lower and upper corner, "
+                        f"metres), got {v!r}", source=source)
+    try:
+        return Box([float(x) for x in v[0]], [float(x) for x in v[1]])
+    except SpecError as e:
+        raise SpecError(f"[env].wall: {e.message}", source=source) from None
 
 
 def build_world(scenario: "Scenario", seed: int = 0) -> World:
@@ -128,8 +159,10 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
         backend = "pybullet" if kind == "panda" else "point3d"
         initial = RegionSampler(regions[start_name].region, 3)
 
+        wall = regions["WALL"].region
+
         def make_arm(n: int) -> Any:
-            e = make_panda_wall_env(n, backend=backend)
+            e = make_panda_wall_env(n, backend=backend, wall=wall)
             e.set_start_sampler(initial)
             return e
 

@@ -460,17 +460,20 @@ def panda_wall_task() -> PandaWallTask:
 
 def make_panda_wall_env(num_envs: int = 1, *,
                         backend: Literal["pybullet", "point3d"] = "pybullet",
-                        seed: int = 0) -> PandaEnv | Point3DEnv:
+                        seed: int = 0, wall: Box | None = None) -> PandaEnv | Point3DEnv:
     """The base env of ``panda_wall``: WALL installed, starts uniform over ``START``.
 
     :param num_envs: batch size (keep it small for ``"pybullet"``).
     :param backend: ``"pybullet"`` for the real :class:`PandaEnv`, ``"point3d"`` for the cheap
         :class:`~autospec.envs.point3d.Point3DEnv` with the same geometry (tests, debugging).
     :param seed: seed of the env's generator.
+    :param wall: the invisible wall (default: the task's ``WALL``).
     """
     task = panda_wall_task()
-    wall = task.regions["WALL"]
-    assert isinstance(wall, Box)
+    if wall is None:
+        wall = task.regions["WALL"]
+    if not isinstance(wall, Box):
+        raise TypeError(f"make_panda_wall_env: the wall must be a Box, got {type(wall).__name__}")
     sampler = RegionSampler(task.start, 3)
     if backend == "pybullet":
         return PandaEnv(num_envs, PandaParams(workspace=task.workspace, wall=wall),

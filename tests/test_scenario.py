@@ -113,3 +113,33 @@ def test_shipped_scenarios_parse_and_compile(name):
     assert g.finals and g.edges
     g.check_state_dim(3 if sc.env["kind"] in ("panda", "point3d") else 2)
     assert sc.env["start"] in sc.regions
+
+
+ARM = """
+[env]
+kind = "point3d"
+start = "START"
+wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]
+[regions]
+START = { box = [[-0.12, -0.10, 0.14], [0.12, -0.06, 0.18]] }
+[spec]
+formula = "(achieve RED ensuring !WALL); (achieve GREEN ensuring !WALL)"
+"""
+
+
+def test_arm_scenarios_set_the_wall_and_override_the_builtin_regions():
+    from autospec.envs.panda import panda_wall_task
+
+    sc = parse_scenario(ARM, "arm.toml")
+    builtin = panda_wall_task()
+    assert sc.regions["WALL"].region.hi[0] == 0.08                 # [env].wall
+    assert sc.regions["START"].region.lo[0] == -0.12               # [regions] wins
+    assert sc.regions["RED"].region == builtin.regions["RED"]      # the rest: built in
+    env = sc.world().make_base_env(2)
+    assert env.params.wall.hi[0] == 0.08                           # the physics uses it too
+    assert parse_scenario(ARM.replace("wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]\n", "")
+                          ).regions["WALL"].region == builtin.regions["WALL"]
+    for bad in ("wall = [[0, 0], [1, 1]]", "wall = \"high\""):
+        with pytest.raises(SpecError, match=r"arm.toml.*\[env\].wall"):
+            parse_scenario(ARM.replace("wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]", bad),
+                           "arm.toml")
