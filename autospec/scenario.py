@@ -13,6 +13,9 @@
     start = "START"                       # the region where episodes begin
     edge_horizon = 20                     # steps per edge
     task_horizon = 150                    # steps for the whole task
+    # rooms: action_noise = 0.1           #   std of Gaussian actuation noise (default 0)
+    # point3d / panda: wall = [[x, y, z], [x, y, z]] (the invisible wall; default built in);
+    #   [regions] may redefine START, RED, GREEN (else panda_wall's built-in boxes)
 
     [regions]                             # NAME = one of:
     START = { centre = [0, 0] }           #   DiRL's 2x2 centre square of room (r, c)
