@@ -295,6 +295,12 @@ class PandaEnv(StartSamplerSlot, EnvBase):
                  start_sampler: StartSampler | None = None, seed: int = 0) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"PandaEnv: num_envs must be a positive int, got {num_envs!r}")
+        if num_envs > MAX_PANDA_ENVS:
+            raise ValueError(
+                f"PandaEnv: {num_envs} copies asked for, at most {MAX_PANDA_ENVS}: every copy is "
+                f"its own PyBullet simulator (~90 MB), so 256 of them fill 24 GB. Lower the "
+                f"batch (e.g. [search] eval_episodes / final_episodes, [train] num_envs) or use "
+                f"kind = \"point3d\"")
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
         self.params = params if params is not None else PandaParams()
         self.num_envs = num_envs
@@ -401,6 +407,9 @@ class PandaEnv(StartSamplerSlot, EnvBase):
 
 
 # ---------------------------------------------------------------------- panda_wall (Fig. 5)
+MAX_PANDA_ENVS = 128
+"""Most PyBullet copies one :class:`PandaEnv` may hold (each is a simulator of ~90 MB)."""
+
 #: ``(achieve RED ensuring !WALL); (achieve GREEN ensuring !WALL)``
 PANDA_WALL_SPEC = "(achieve RED ensuring !WALL); (achieve GREEN ensuring !WALL)"
 

@@ -173,3 +173,10 @@ def test_a_step_cannot_jump_through_a_thin_wall() -> None:
         assert max(ys) < 0.03 and max(ys) > 0.0  # moved towards the wall, never past it
     finally:
         e.close()
+
+
+def test_too_many_simulators_is_a_clear_error_before_any_is_built() -> None:
+    from autospec.envs.panda import MAX_PANDA_ENVS
+
+    with pytest.raises(ValueError, match="PyBullet simulator"):
+        PandaEnv(MAX_PANDA_ENVS + 1)
