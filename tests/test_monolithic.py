@@ -209,6 +209,19 @@ def test_ppo_on_the_whole_task_improves_success():
     assert after.monitor_disagreements == 0
 
 
+def test_edge_heuristics_restart_and_give_up_are_off_for_the_whole_task():
+    # a whole task that never succeeds: an edge learner would restart at 2048 frames and give
+    # up at 4096; the monolithic agent keeps its (progress-rewarded) networks and its budget
+    spec = parse("achieve ROOM01", ROOMS)
+    graph = compile_graph(spec)
+    cfg = PPOConfig.preset("fast", num_envs=64, frames_per_batch=1024, minibatch_size=512,
+                           num_epochs=1, restart_after=2048, give_up_after=4096)
+    result = train_monolithic(lambda n: RoomsEnv(L, n), graph, 2, cfg, 8 * 1024,
+                              torch.Generator().manual_seed(0))
+    assert result.env_steps == 8 * 1024
+    assert result.info["restarts"] == 0 and not result.info["gave_up"]
+
+
 # --------------------------------------------------------------------------- the run folder
 SCENARIO = """
 name = "mono_tiny"

@@ -538,7 +538,8 @@ def train_monolithic(make_base_env: MakeBaseEnv, graph: AbstractGraph, horizon: 
     :param make_base_env: ``n -> base env`` with ``n`` copies and the task's start distribution.
     :param graph: the task's abstract graph.
     :param horizon: steps per episode.
-    :param config: PPO settings (:class:`~autospec.trainers.config.PPOConfig`).
+    :param config: PPO settings (:class:`~autospec.trainers.config.PPOConfig`); its
+        ``restart_after`` and ``give_up_after`` are switched off (they are edge heuristics).
     :param budget: env frames (rounded up to whole PPO batches by the learner).
     :param generator: the only source of randomness.
     :param reward: reward weights (default: :func:`default_reward`).
@@ -547,7 +548,9 @@ def train_monolithic(make_base_env: MakeBaseEnv, graph: AbstractGraph, horizon: 
         probe = make_base_env(1)
         reward = default_reward(probe, horizon)
         probe.close()
-    learner = PPOLearner(config)
+    # restarts and giving up key on whole-task successes here, which a dense progress reward
+    # can approach long before the first one: they would throw the progress away
+    learner = PPOLearner(config.replace(restart_after=0, give_up_after=0))
     result = learner.train(lambda n: make_task_env(make_base_env(n), graph, horizon, reward),
                            budget, generator)
     result.info["monolithic"] = {"horizon": horizon, "vertices": len(graph.vertices),
