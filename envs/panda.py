@@ -436,7 +436,12 @@ class PandaWallTask:
 
 
 def panda_wall_task() -> PandaWallTask:
-    """The ``panda_wall`` task: reach RED, then GREEN, never touching the invisible WALL.
+    """The built-in ``panda_wall`` geometry: reach RED, then GREEN, never touching WALL.
+
+    These are the defaults of arm scenarios; a scenario file may replace the wall
+    (``[env] wall``) and START/RED/GREEN (``[regions]``), as the shipped
+    ``benchmarks/scenarios/panda_wall.toml`` does (a side gap in the wall, where plain DiRL
+    fails; with this default geometry DiRL already succeeds).
 
     Coordinates (metres, panda-gym world frame; robot base at ``x = -0.6``; the workspace is
     the reach task's goal range ``[-0.15, 0.15]^2 x [0, 0.3]``):
