@@ -299,7 +299,8 @@ class PandaEnv(StartSamplerSlot, EnvBase):
             raise ValueError(
                 f"PandaEnv: {num_envs} copies asked for, at most {MAX_PANDA_ENVS}: every copy is "
                 f"its own PyBullet simulator (~90 MB), so 256 of them fill 24 GB. Lower the "
-                f"batch (e.g. [search] eval_episodes / final_episodes, [train] num_envs) or use "
+                f"batch ([search] eval_episodes / final_episodes, [train] num_envs / "
+                f"early_stop_check) or use "
                 f"kind = \"point3d\"")
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
         self.params = params if params is not None else PandaParams()
