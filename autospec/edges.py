@@ -94,6 +94,8 @@ class EdgeOutcome:
     info: dict[str, Any] = field(default_factory=dict)
     deterministic: bool = True
     """whether the edge acts with its mean action (else it samples; see evaluate_best_mode)"""
+    prior_eval_steps: int = 0
+    """for a reloaded edge: env steps of the evaluation it was saved with"""
 
     @property
     def p(self) -> float:
@@ -149,8 +151,8 @@ class EdgeCache:
                                   info=dict(result.info), deterministic=deterministic)
             self.env_steps += result.env_steps + eval_steps
             self._save(outcome, make_env)
-        else:
-            self.env_steps += outcome.eval_steps
+        else:  # a resumed run counts what the edge cost when it was learned, too
+            self.env_steps += outcome.train_steps + outcome.prior_eval_steps + outcome.eval_steps
         self._memory[key] = outcome
         if self.on_learned is not None:
             self.on_learned(outcome)
@@ -181,4 +183,5 @@ class EdgeCache:
             policy, make_env, self.eval_episodes, generator=self._generator(key, "eval"))
         return EdgeOutcome(key, policy, ev, meta["train_steps"], meta["train_wall_s"],
                            meta["curve"], eval_steps, reloaded=True, info=meta.get("info", {}),
-                           deterministic=deterministic)
+                           deterministic=deterministic,
+                           prior_eval_steps=int(meta["evaluation"].get("env_steps", 0)))

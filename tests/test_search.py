@@ -86,6 +86,9 @@ def test_killed_run_resumes_from_its_last_edge(tmp_path):
     res = run_scenario(parse_scenario(scen.read_text(), str(scen), default_name="two"), seed=0,
                        out_dir=out, resume=True, log=lines.append).result
     assert any("reloaded" in line for line in lines), lines
+    # the resumed run counts the training of the edge it reloaded, not only its re-evaluation
+    assert res["env_steps"] > sum(e["train_steps"] for e in res["edges"])
+    assert all(e["env_steps"] > e["train_steps"] for e in res["edges"])
     assert res["path"] == ["start", "B", "C"]
     assert res["success_probability"] >= 0.7
     assert read_json(out / "result.json")["scenario"] == "tiny"
