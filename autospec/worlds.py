@@ -49,6 +49,7 @@ def layout_for(env: Mapping[str, Any], source: str, seed: int = 0) -> "RoomsLayo
         _check_keys(env, _ARM_KEYS if kind in ("point3d", "panda") else _OTHER_KEYS, source)
         return None
     _check_keys(env, _ROOMS_KEYS, source)
+    _action_noise(env, source)                      # checked when the file is read
     try:
         if "layout" in env:
             if not isinstance(env["layout"], str):
@@ -96,6 +97,15 @@ def arm_default_regions(env: Mapping[str, Any]) -> dict[str, Named]:
     return {n: Named(n, regions[n]) for n in ARM_DEFAULT_REGIONS}
 
 
+def _action_noise(env: Mapping[str, Any], source: str) -> float:
+    """``[env].action_noise`` of a rooms world (default 0)."""
+    noise = env.get("action_noise", 0.0)
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1:
+        raise SpecError(f"[env].action_noise: expected a number in [0, 1) (the std of the "
+                        f"actuation noise, in action units), got {noise!r}", source=source)
+    return float(noise)
+
+
 def _arm_wall(env: Mapping[str, Any], source: str) -> Any:
     """``[env].wall = [[x, y, z], [x, y, z]]`` as a Box (default: the built-in WALL)."""
     from autospec.envs.panda import panda_wall_task
@@ -140,13 +150,10 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
         else:
             layout = layout_for(env, source)
         initial = RegionSampler(regions[start_name].region, 2)
-        noise = env.get("action_noise", 0.0)
-        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1:
-            raise SpecError(f"[env].action_noise: expected a number in [0, 1) (the std of the "
-                            f"actuation noise, in action units), got {noise!r}", source=source)
+        noise = _action_noise(env, source)
 
         def make_rooms(n: int) -> Any:
-            return RoomsEnv(layout, n, start_sampler=initial, action_noise=float(noise))
+            return RoomsEnv(layout, n, start_sampler=initial, action_noise=noise)
 
         def draw(ax=None, **kw: Any) -> Any:
             return plot_rooms(layout, ax=ax, **kw)

@@ -116,7 +116,7 @@ def test_early_stop_when_the_success_target_is_reached() -> None:
     (check,) = result.info["early_stop_checks"]
     assert check["p"] >= 0.95 and cfg.early_stop_check == 256
     assert result.env_steps == 2048 + result.info["check_steps"]
-    assert result.info["check_steps"] >= 256 * 20 // 20      # >= one step per episode
+    assert result.info["check_steps"] >= 256                 # >= one step per episode
 
 
 def test_early_stop_goes_on_when_the_fresh_check_falls_short() -> None:

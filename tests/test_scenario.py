@@ -64,9 +64,8 @@ def test_reward_table_reaches_every_edge_task():
 def test_action_noise_reaches_the_rooms_env_and_is_checked():
     sc = parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 0.1'))
     assert sc.world().make_base_env(2).action_noise == 0.1
-    bad = parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 2'), "n.toml")
     with pytest.raises(SpecError, match=r"n.toml.*\[env\].action_noise"):
-        bad.world()
+        parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 2'), "n.toml")
 
 
 def test_default_scenario_parses():

@@ -126,6 +126,13 @@ def _positive(cfg: Any, *names: str) -> None:
             raise ConfigError(f"'{n}' must be > 0, got {getattr(cfg, n)!r}")
 
 
+def _non_negative(cfg: Any, **units: str) -> None:
+    """``name=unit`` pairs: each field must be >= 0 (the unit text says what 0 means)."""
+    for n, unit in units.items():
+        if getattr(cfg, n) < 0:
+            raise ConfigError(f"'{n}' must be >= 0 {unit}, got {getattr(cfg, n)!r}")
+
+
 # ---------------------------------------------------------------------------------- PPO
 @dataclass(frozen=True)
 class PPOConfig(_ConfigBase):
@@ -220,18 +227,10 @@ class PPOConfig(_ConfigBase):
         if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
             raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
                               f"{self.early_stop_success}")
-        if self.give_up_after < 0:
-            raise ConfigError(f"'give_up_after' must be >= 0 frames (0: never), got "
-                              f"{self.give_up_after}")
-        if self.early_stop_check < 0:
-            raise ConfigError(f"'early_stop_check' must be >= 0 episodes (0: off), got "
-                              f"{self.early_stop_check}")
-        if self.restart_after < 0:
-            raise ConfigError(f"'restart_after' must be >= 0 frames (0: never), got "
-                              f"{self.restart_after}")
-        if self.explore_cells < 0:
-            raise ConfigError(f"'explore_cells' must be >= 0 (0: uniform over states), got "
-                              f"{self.explore_cells}")
+        _non_negative(self, give_up_after="frames (0: never)",
+                      early_stop_check="episodes (0: off)",
+                      restart_after="frames (0: never)",
+                      explore_cells="cells per dimension (0: uniform over states)")
         if not 0.0 <= self.explore_starts < 1.0:
             raise ConfigError(f"'explore_starts' must lie in [0, 1), got {self.explore_starts}")
 
