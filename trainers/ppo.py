@@ -160,7 +160,7 @@ class PPOLearner:
         loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon,
                               entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff,
                               critic_coeff=cfg.critic_coeff, loss_critic_type="smooth_l1",
-                              normalize_advantage=cfg.normalize_advantage)
+                              normalize_advantage=cfg.normalize_advantage, functional=False)
         optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
         buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch),
                               sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch_size)
