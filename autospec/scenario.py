@@ -30,7 +30,8 @@
     [search]                              # autospec.search.SearchConfig fields
     [train]                               # autospec.trainers.config.PPOConfig (preset = "fast")
     [reward]                              # autospec.envs.edge_task.EdgeReward of every edge:
-                                          #   scale, success_bonus, violation_penalty
+                                          #   scale, success_bonus, violation_penalty,
+                                          #   shaping = "distance" | "progress"
 
 Every error names the file, the key and the problem (``SpecError``).
 """
@@ -42,7 +43,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from autospec.envs.edge_task import EdgeReward
+from autospec.envs.edge_task import SHAPINGS, EdgeReward
 from autospec.search import SearchConfig
 from autospec.specs import Ball, Box, Named, Polytope, Region, SpecError, parse, parse_predicate
 from autospec.specs.graph import AbstractGraph, compile_graph
@@ -281,10 +282,14 @@ def _reward(table: dict[str, Any], source: str) -> EdgeReward:
     for key, v in table.items():
         if key not in known:
             raise _err(source, f"[reward].{key}", f"unknown key; known: {known}")
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
+        if key == "shaping":
+            if v not in SHAPINGS:
+                raise _err(source, "[reward].shaping", f"expected one of {list(SHAPINGS)}, "
+                                                       f"got {v!r}")
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
             raise _err(source, f"[reward].{key}", f"expected a number, got {v!r}")
     try:
-        return EdgeReward(**{k: float(v) for k, v in table.items()})
+        return EdgeReward(**{k: v if k == "shaping" else float(v) for k, v in table.items()})
     except ValueError as e:
         raise _err(source, "[reward]", str(e)) from None
 

@@ -13,11 +13,18 @@ Keys of each step's ``"next"``:
   region was left;
 * ``"terminated"`` — OR-ed with ``success | violated``; ``"truncated"`` after ``horizon`` steps.
 
-Reward (:class:`EdgeReward`), evaluated on the state ``s'`` after each step::
+Reward (:class:`EdgeReward`), evaluated on the state ``s'`` after each step (``s`` before it),
+with ``phi(s) = clamp(rho_target(s), -scale, scale) / scale`` in ``[-1, 1]``::
 
-    r = clamp(rho_target(s'), -scale, scale) / scale       # in [-1, 1]; negative until reached
+    r = phi(s')                                             # shaping = "distance" (DiRL's)
+      | phi(s') - phi(s)                                    # shaping = "progress"
         + success_bonus     * [success]                     # the step that reaches the target
         - violation_penalty * [violated]                    # the step that leaves the safe set
+
+"distance" pays every step by how far the target still is, so waiting close to it beats a
+detour that first leads away. "progress" is potential-based shaping (Ng, Harada & Russell,
+1999): it sums to ``phi(end) - phi(start)`` over any episode, so a detour costs nothing in the
+end and the optimal policies are those of the unshaped reach task.
 
 ``rho`` is the region robustness (signed distance; ``±inf`` for EVERYTHING/NOTHING, hence the
 clamp). ``scale`` defaults to the diameter of the base env's bounded state spec (so the target
@@ -52,6 +59,9 @@ __all__ = [
     "target_anchor",
     "target_features",
 ]
+
+SHAPINGS = ("distance", "progress")
+"""the two reward shapings of :class:`EdgeReward`"""
 
 DEFAULT_SCALE = 100.0
 """Robustness scale used when the base env's state spec is unbounded."""
@@ -118,8 +128,14 @@ class EdgeReward:
     """Added on the step that reaches the target (safely)."""
     violation_penalty: float | None = None
     """Subtracted on the step that leaves the safety region; None: the horizon."""
+    shaping: str = "distance"
+    """"distance" (the target robustness after each step, DiRL's) or "progress" (its change
+    over the step: potential-based, detours are not penalised)."""
 
     def __post_init__(self) -> None:
+        if self.shaping not in SHAPINGS:
+            raise ValueError(f"EdgeReward.shaping must be one of {list(SHAPINGS)}, got "
+                             f"{self.shaping!r}")
         if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
         for what in ("success_bonus", "violation_penalty"):
@@ -149,10 +165,12 @@ class EdgeTaskTransform(Transform):
     :param scale: robustness scale of the reward (resolved, > 0).
     :param success_bonus: reward added on success.
     :param violation_penalty: reward subtracted on violation.
+    :param shaping: "distance" or "progress" (see :class:`EdgeReward`).
     """
 
     def __init__(self, target: Region, safety: Region, state_dim: int, *, scale: float,
-                 success_bonus: float, violation_penalty: float) -> None:
+                 success_bonus: float, violation_penalty: float,
+                 shaping: str = "distance") -> None:
         super().__init__(in_keys=["state", "observation"],
                          out_keys=["observation", "reward", "success", "violated"])
         target.check_state_dim(state_dim, where="edge target")
@@ -163,6 +181,7 @@ class EdgeTaskTransform(Transform):
         self.scale = float(scale)
         self.success_bonus = float(success_bonus)
         self.violation_penalty = float(violation_penalty)
+        self.progress = shaping == "progress"
         self.anchor = target_anchor(target, state_dim)
         self.num_features = num_target_features(state_dim)
 
@@ -185,8 +204,10 @@ class EdgeTaskTransform(Transform):
         safe = self.safety.robustness(state) > 0
         success = (rho > 0) & safe
         violated = ~safe
-        reward = (rho.clamp(-self.scale, self.scale) / self.scale
-                  + self.success_bonus * success - self.violation_penalty * violated)
+        shaped = self._potential(rho)
+        if self.progress:
+            shaped = shaped - self._potential(self.target.robustness(tensordict.get("state")))
+        reward = shaped + self.success_bonus * success - self.violation_penalty * violated
         end = (success | violated).unsqueeze(-1)
         next_tensordict.set("reward", reward.unsqueeze(-1).to(torch.float32))
         next_tensordict.set("success", success.unsqueeze(-1))
@@ -195,6 +216,9 @@ class EdgeTaskTransform(Transform):
         next_tensordict.set("done", next_tensordict.get("done") | end)
         self._observe(next_tensordict)
         return next_tensordict
+
+    def _potential(self, rho: torch.Tensor) -> torch.Tensor:
+        return rho.clamp(-self.scale, self.scale) / self.scale
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError("EdgeTaskTransform needs the env step (it shapes rewards and "
@@ -256,5 +280,6 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
     scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
     task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
-                             success_bonus=reward.success_bonus, violation_penalty=penalty)
+                             success_bonus=reward.success_bonus, violation_penalty=penalty,
+                             shaping=reward.shaping)
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))

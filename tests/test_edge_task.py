@@ -121,6 +121,26 @@ def test_leaving_the_safe_region_is_violated_and_penalised():
     assert nxt["reward"][0, 0].item() == pytest.approx(rho_target / DIAMETER - 7.0, abs=1e-5)
 
 
+def test_progress_shaping_pays_the_change_of_distance_so_a_detour_nets_zero():
+    # away from R10 for 3 unit steps (angle pi), back for 3: the shaping terms cancel; a
+    # standstill (speed -1 -> 0) pays nothing
+    start = torch.tensor([6.0, 4.0])
+    env = edge_env(n=1, start=FixedSampler(start), horizon=20,
+                   reward=EdgeReward(shaping="progress"))
+    away = env.rollout(3, Constant([1.0, 1.0]), break_when_any_done=False)
+    back = env.rollout(3, Constant([1.0, 0.0]), break_when_any_done=False,
+                       auto_reset=False, tensordict=away[..., -1]["next"].exclude("reward"))
+    r_away, r_back = away["next", "reward"].sum().item(), back["next", "reward"].sum().item()
+    assert r_away == pytest.approx(-3.0 / DIAMETER, abs=1e-5)   # R10's face is at x = 13
+    assert r_away + r_back == pytest.approx(0.0, abs=1e-5)
+    wait = env.rollout(4, Constant([-1.0, 0.0]), break_when_any_done=False)
+    assert wait["next", "reward"].abs().max().item() < 1e-6
+    plain = edge_env(n=1, start=FixedSampler(start)).rollout(1, Constant([-1.0, 0.0]))
+    assert plain["next", "reward"].item() == pytest.approx(-7.0 / DIAMETER, abs=1e-5)
+    with pytest.raises(ValueError, match="shaping must be one of"):
+        EdgeReward(shaping="sparse")
+
+
 def test_target_and_violation_on_the_same_step_is_a_violation():
     env = edge_env(n=1, target=Box((0.0, 5.0), (8.0, 8.0)), safety=EVERYTHING - Box((0.0, 5.0),
                    (8.0, 8.0)), start=FixedSampler(torch.tensor([4.0, 4.6])))

@@ -48,14 +48,15 @@ def test_reward_table_reaches_every_edge_task():
 
     plain = parse_scenario(GOOD, "good.toml")
     assert plain.reward == EdgeReward() and plain.world().edge_reward == EdgeReward()
-    sc = parse_scenario(GOOD.replace("[train]", "[reward]\nviolation_penalty = 7\n[train]"))
+    sc = parse_scenario(GOOD.replace("[train]", "[reward]\nviolation_penalty = 7\n"
+                                                "shaping = \"progress\"\n[train]"))
     world = sc.world()
-    assert world.edge_reward == EdgeReward(violation_penalty=7.0)
+    assert world.edge_reward == EdgeReward(violation_penalty=7.0, shaping="progress")
     S, G = sc.regions["S"], sc.regions["G"]
     task = EdgeTask(RegionSampler(S.region, 2), G, sc.regions["SAFE"], 20, world.edge_reward)
     env = task.env_factory(world)(4)
     (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
-    assert transform.violation_penalty == 7.0
+    assert transform.violation_penalty == 7.0 and transform.progress
     default = EdgeTask(task.start, G, sc.regions["SAFE"], 20)
     learner = PPOLearner()
     assert task.key(learner, 0) != default.key(learner, 0)   # a different task, a new cache entry
@@ -90,6 +91,8 @@ def test_default_scenario_parses():
     (("[train]", "[reward]\nsuccess_bonus = \"big\"\n[train]"),
      r"\[reward\].success_bonus: expected a number"),
     (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\]: EdgeReward.scale must be"),
+    (("[train]", "[reward]\nshaping = \"sparse\"\n[train]"),
+     r"\[reward\].shaping: expected one of \['distance', 'progress'\]"),
 ])
 def test_bad_scenarios_name_file_key_and_problem(change, message):
     old, new = change
