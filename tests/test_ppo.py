@@ -162,6 +162,24 @@ def test_learner_gives_up_after_frames_without_any_success() -> None:
     assert not unlimited.info["gave_up"] and unlimited.env_steps == 6 * 2048
 
 
+def test_exploration_bonus_is_added_to_training_rewards_only() -> None:
+    make_env = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))  # out of reach
+
+    def learner(bonus: float) -> PPOLearner:
+        cfg = PPOConfig.preset("fast", **SMALL, restart_after=0, give_up_after=0,
+                               explore_bonus=bonus, explore_cell=0.5)
+        return PPOLearner(cfg)
+    off = learner(0.0).train(make_env, 2 * 2048, torch.Generator().manual_seed(0))
+    on = learner(2.0).train(make_env, 2 * 2048, torch.Generator().manual_seed(0))
+    assert off.info["cells_visited"] is None and on.info["cells_visited"] > 10
+    # same first batch (same seed), but the critic fits the bonus: its loss differs
+    assert on.info["last_losses"]["loss_critic"] != off.info["last_losses"]["loss_critic"]
+    with pytest.raises(ConfigError, match="explore_cell"):
+        PPOConfig.preset("fast", explore_cell=0.0)
+    with pytest.raises(ConfigError, match="explore_bonus"):
+        PPOConfig.preset("fast", explore_bonus=-1.0)
+
+
 # ------------------------------------------------------------------------------ policy
 def test_policy_is_deterministic_at_evaluation_and_weights_round_trip(tmp_path) -> None:
     learner = PPOLearner(PPOConfig.preset("fast", hidden_sizes=(32, 32)))

@@ -182,6 +182,12 @@ class PPOConfig(_ConfigBase):
     """how exploring starts pick a visited state: 0 uniformly; ``G > 0`` a uniform cell of a
     ``G``-per-dimension grid over the visited states first, then a state in it (spreads the
     starts over where training has been, not over where it spends most time)"""
+    explore_bonus: float = 0.0
+    """count-based exploration: add ``explore_bonus / sqrt(N)`` to each training step's reward,
+    ``N`` the visits so far of the grid cell its next state lies in (0: off; see
+    `trainers/novelty.py`). Evaluation and success rates are unaffected"""
+    explore_cell: float = 1.0
+    """side of the grid cells that `explore_bonus` counts visits in, in state units"""
     restart_after: int = 0
     """re-initialise the networks (and the optimiser) after this many frames in which no
     training episode succeeded (0: never); every frame still counts against the budget"""
@@ -227,7 +233,9 @@ class PPOConfig(_ConfigBase):
         if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
             raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
                               f"{self.early_stop_success}")
-        _non_negative(self, give_up_after="frames (0: never)",
+        if not self.explore_cell > 0:
+            raise ConfigError(f"'explore_cell' must be > 0, got {self.explore_cell!r}")
+        _non_negative(self, explore_bonus="(0: off)", give_up_after="frames (0: never)",
                       early_stop_check="episodes (0: off)",
                       restart_after="frames (0: never)",
                       explore_cells="cells per dimension (0: uniform over states)")

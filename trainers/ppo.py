@@ -31,6 +31,7 @@ from torchrl.objectives.value import GAE
 
 from .config import PPOConfig
 from .evaluate import evaluate_best_mode
+from .novelty import VisitCounts
 from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
                        torch_threads)
@@ -153,6 +154,7 @@ class PPOLearner:
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
         starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
+        counts = VisitCounts(cfg.explore_cell, cfg.explore_bonus) if cfg.explore_bonus else None
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
         critic = make_value(obs_dim, cfg.hidden_sizes, cfg.activation)
@@ -206,6 +208,9 @@ class PPOLearner:
             if cfg.anneal_lr:
                 for group in optim.param_groups:
                     group["lr"] = cfg.lr * (1.0 - i / n_batches)
+            if counts is not None:
+                data["next", "reward"] = data["next", "reward"] + counts.update(
+                    data["next", "state"]).unsqueeze(-1)
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
             with torch.no_grad():
                 gae(data)                                   # "advantage", "value_target"
@@ -221,6 +226,7 @@ class PPOLearner:
                            info={"learner": "ppo", "updates": len(curve) - int(stopped or gave_up),
                                  "restarts": restarts, "gave_up": gave_up,
                                  "early_stop_checks": checks, "check_steps": check_steps,
+                                 "cells_visited": counts.cells_visited if counts else None,
                                  "last_losses": losses, "config": cfg.to_dict()})
 
 

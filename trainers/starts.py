@@ -130,13 +130,17 @@ def _group_by_cell(pool: torch.Tensor, cells: int) -> tuple[torch.Tensor, torch.
 _MIX = 0x9E3779B97F4A7C15 - 2**64  # odd 64-bit constant (as a signed int64)
 
 
-def _row_keys(states: torch.Tensor) -> torch.Tensor:
-    """One int64 per row from the float32 bit patterns (wrapping multiply-add), so that rows are
-    matched with a sort-based ``isin`` instead of a rows x pool comparison. Distinct rows
-    collide with probability ~2^-64 per pair; a collision would only drop one episode from the
-    early-stop count."""
-    bits = states.to(torch.float32).contiguous().view(torch.int32).to(torch.int64)
-    key = torch.zeros(bits.shape[0], dtype=torch.int64)
-    for j in range(bits.shape[1]):     # over state dims (2 or 3), not over rows
-        key = key * _MIX + bits[:, j]
+def mix_columns(ints: torch.Tensor) -> torch.Tensor:
+    """One int64 per row of an int64 tensor ``[..., D]`` (a wrapping multiply-add over the
+    columns): rows are then matched or counted with sort-based ops instead of a pairwise
+    comparison. Distinct rows collide with probability ~2^-64 per pair."""
+    key = torch.zeros(ints.shape[:-1], dtype=torch.int64)
+    for j in range(ints.shape[-1]):     # over state dims (2 or 3), not over rows
+        key = key * _MIX + ints[..., j]
     return key
+
+
+def _row_keys(states: torch.Tensor) -> torch.Tensor:
+    """One int64 per row from the float32 bit patterns (see :func:`mix_columns`); a collision
+    would only drop one episode from the early-stop count."""
+    return mix_columns(states.to(torch.float32).contiguous().view(torch.int32).to(torch.int64))
