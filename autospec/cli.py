@@ -47,10 +47,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = _load(args, "run")
     if scenario is None:
         return 2
-    if sys.stderr.isatty():  # progress bars for people, not for logs
-        import dataclasses
+    import dataclasses
 
+    if sys.stderr.isatty():  # progress bars for people, not for logs
         scenario = dataclasses.replace(scenario, train=scenario.train.replace(progress_bar=True))
+    if args.workers is not None:
+        if args.workers < 1:
+            print(f"autospec run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+            return 2
+        scenario = dataclasses.replace(scenario, search=dataclasses.replace(
+            scenario.search, workers=args.workers))
     refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")
@@ -178,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="experiment tracker (wandb runs offline unless configured)")
     run.add_argument("--resume", action="store_true",
                      help="continue a run in --out from its last learned edge")
+    run.add_argument("--workers", type=int, default=None,
+                     help="processes that learn edges ahead of the search, one core each "
+                          "(default: the scenario's [search].workers, 1); same result")
     run.set_defaults(func=_cmd_run)
 
     show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no training)")

@@ -16,7 +16,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -31,7 +31,11 @@ from autospec.trainers.evaluate import EvalResult, FixedModePolicy, evaluate_bes
 from autospec.trainers.protocol import EdgeLearner, env_dims
 from autospec.world import World, sampler_fingerprint
 
-__all__ = ["EdgeTask", "EdgeOutcome", "EdgeCache", "learner_fingerprint"]
+if TYPE_CHECKING:
+    from autospec.pool import EdgePool
+
+__all__ = ["EdgeTask", "EdgeOutcome", "EdgeCache", "learner_fingerprint", "learn_task",
+           "edge_generator"]
 
 
 _NOT_IDENTITY = {"progress_bar", "num_threads"}
@@ -96,6 +100,8 @@ class EdgeOutcome:
     """whether the edge acts with its mean action (else it samples; see evaluate_best_mode)"""
     prior_eval_steps: int = 0
     """for a reloaded edge: env steps of the evaluation it was saved with"""
+    dims: tuple[int, int] = (0, 0)
+    """(observation, action) dimensions of the policy's env, to rebuild it from weights"""
 
     @property
     def p(self) -> float:
@@ -108,14 +114,54 @@ class EdgeOutcome:
             return self.policy
         return FixedModePolicy(self.policy, ExplorationType.RANDOM)
 
+    def to_payload(self) -> dict[str, Any]:
+        """Plain data (weights, not the module) to send between processes."""
+        payload = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        payload["policy"] = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+        return payload
+
+    @classmethod
+    def from_payload(cls, payload: dict[str, Any], learner: EdgeLearner) -> "EdgeOutcome":
+        """The outcome :meth:`to_payload` describes, its policy rebuilt by ``learner``."""
+        policy = learner.build_policy(*payload["dims"])
+        policy.load_state_dict(payload["policy"])
+        return cls(**{**payload, "policy": policy})
+
+
+def edge_generator(key: str, purpose: str) -> torch.Generator:
+    """The generator an edge task's ``purpose`` ("train", "eval") draws from: derived from its
+    key only, so an edge learns the same wherever and whenever it is learned."""
+    digest = hashlib.sha256(f"{key}:{purpose}".encode()).hexdigest()
+    return torch.Generator().manual_seed(int(digest[:15], 16))
+
+
+def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, budget: int,
+               eval_episodes: int) -> EdgeOutcome:
+    """Train ``learner`` on ``task`` for ``budget`` frames and evaluate the policy on
+    ``eval_episodes`` episodes (one batched rollout per action mode)."""
+    make_env = task.env_factory(world)
+    t0 = time.perf_counter()
+    result = learner.train(make_env, budget, edge_generator(key, "train"))
+    wall = time.perf_counter() - t0
+    ev, deterministic, eval_steps = evaluate_best_mode(result.policy, make_env, eval_episodes,
+                                                       generator=edge_generator(key, "eval"))
+    probe = make_env(1)
+    dims = env_dims(probe)
+    probe.close()
+    return EdgeOutcome(key, result.policy, ev, result.env_steps, wall,
+                       [c.to_dict() for c in result.curve], eval_steps, info=dict(result.info),
+                       deterministic=deterministic, dims=dims)
+
 
 class EdgeCache:
     """Learns edge tasks on demand; remembers them in memory and (optionally) on disk."""
 
     def __init__(self, world: World, learner: EdgeLearner, *, seed: int, budget: int,
                  eval_episodes: int, directory: Path | None = None,
-                 on_learned: Callable[[EdgeOutcome], None] | None = None) -> None:
+                 on_learned: Callable[[EdgeOutcome], None] | None = None,
+                 pool: "EdgePool | None" = None) -> None:
         self.world, self.learner, self.seed = world, learner, seed
+        self.pool = pool
         self.budget, self.eval_episodes = budget, eval_episodes
         self.directory = directory
         self.on_learned = on_learned
@@ -123,34 +169,40 @@ class EdgeCache:
         self.env_steps = 0
         """every env step simulated by this cache (training and evaluation)"""
 
-    def _generator(self, key: str, purpose: str) -> torch.Generator:
-        digest = hashlib.sha256(f"{key}:{purpose}".encode()).hexdigest()
-        return torch.Generator().manual_seed(int(digest[:15], 16))
-
     def _paths(self, key: str) -> tuple[Path, Path]:
         assert self.directory is not None
         d = self.directory / key
         return d / "policy.pt", d / "meta.json"
 
+    def prefetch(self, tasks: list[EdgeTask], *, speculative: bool = False) -> None:
+        """Start learning ``tasks`` in the pool (if there is one) unless they are in memory or
+        on disk already; ``speculative`` ones only on free workers (see ``EdgePool``)."""
+        if self.pool is None:
+            return
+        for task in tasks:
+            key = task.key(self.learner, self.seed)
+            if key in self._memory or key in self.pool or self._on_disk(key):
+                continue
+            if not self.pool.submit(task, key, self.budget, self.eval_episodes,
+                                    speculative=speculative):
+                return
+
     def get(self, task: EdgeTask) -> EdgeOutcome:
-        """The outcome of ``task``: from memory, from disk (re-evaluated), or learned now."""
+        """The outcome of ``task``: from memory, from disk (re-evaluated), from the pool, or
+        learned now."""
         key = task.key(self.learner, self.seed)
         if key in self._memory:
             return self._memory[key]
         make_env = task.env_factory(self.world)
         outcome = self._load(key, make_env) if self.directory is not None else None
         if outcome is None:
-            t0 = time.perf_counter()
-            result = self.learner.train(make_env, self.budget, self._generator(key, "train"))
-            wall = time.perf_counter() - t0
-            ev, deterministic, eval_steps = evaluate_best_mode(
-                result.policy, make_env, self.eval_episodes,
-                generator=self._generator(key, "eval"))
-            outcome = EdgeOutcome(key, result.policy, ev, result.env_steps, wall,
-                                  [c.to_dict() for c in result.curve], eval_steps,
-                                  info=dict(result.info), deterministic=deterministic)
-            self.env_steps += result.env_steps + eval_steps
-            self._save(outcome, make_env)
+            if self.pool is not None and key in self.pool:
+                outcome = EdgeOutcome.from_payload(self.pool.take(key), self.learner)
+            else:
+                outcome = learn_task(self.world, self.learner, task, key, self.budget,
+                                     self.eval_episodes)
+            self.env_steps += outcome.train_steps + outcome.eval_steps
+            self._save(outcome)
         else:  # a resumed run counts what the edge cost when it was learned, too
             self.env_steps += outcome.train_steps + outcome.prior_eval_steps + outcome.eval_steps
         self._memory[key] = outcome
@@ -158,13 +210,14 @@ class EdgeCache:
             self.on_learned(outcome)
         return outcome
 
-    def _save(self, outcome: EdgeOutcome, make_env: Callable[[int], EnvBase]) -> None:
+    def _on_disk(self, key: str) -> bool:
+        return self.directory is not None and all(p.exists() for p in self._paths(key))
+
+    def _save(self, outcome: EdgeOutcome) -> None:
         if self.directory is None:
             return
         policy_path, meta_path = self._paths(outcome.key)
-        probe = make_env(1)
-        obs_dim, action_dim = env_dims(probe)
-        probe.close()
+        obs_dim, action_dim = outcome.dims
         atomic_torch_save(policy_path, outcome.policy.state_dict())
         atomic_write_json(meta_path, {  # written last: its presence marks a complete entry
             "key": outcome.key, "obs_dim": obs_dim, "action_dim": action_dim,
@@ -180,8 +233,9 @@ class EdgeCache:
         policy = self.learner.build_policy(meta["obs_dim"], meta["action_dim"])
         policy.load_state_dict(torch.load(policy_path, weights_only=True))
         ev, deterministic, eval_steps = evaluate_best_mode(
-            policy, make_env, self.eval_episodes, generator=self._generator(key, "eval"))
+            policy, make_env, self.eval_episodes, generator=edge_generator(key, "eval"))
         return EdgeOutcome(key, policy, ev, meta["train_steps"], meta["train_wall_s"],
                            meta["curve"], eval_steps, reloaded=True, info=meta.get("info", {}),
                            deterministic=deterministic,
-                           prior_eval_steps=int(meta["evaluation"].get("env_steps", 0)))
+                           prior_eval_steps=int(meta["evaluation"].get("env_steps", 0)),
+                           dims=(meta["obs_dim"], meta["action_dim"]))

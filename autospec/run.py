@@ -127,7 +127,7 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
             for r in s.edge_records.values()]})
 
     search = Search(graph, world, learner, config, seed=seed, cache_dir=out / "edges", log=log,
-                    on_edge=on_edge)
+                    on_edge=on_edge, world_factory=scenario.world)
     search_ref.append(search)
     log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}")
     final = search.run()

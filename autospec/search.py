@@ -56,6 +56,9 @@ class SearchConfig:
     min_improvement: float = 0.05
     """when no candidate reaches the threshold, keep the best only if it beats the unrefined
     edge by this much (smaller gains are evaluation noise)"""
+    workers: int = 1
+    """processes that learn edges ahead of the search, one core each (1: none, everything in
+    the main process); results do not depend on it (``autospec/pool.py``)"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
@@ -136,12 +139,18 @@ class Search:
                  config: SearchConfig = SearchConfig(), *, seed: int = 0,
                  cache_dir: Path | None = None,
                  log: Callable[[str], None] = print,
-                 on_edge: Callable[[EdgeRecord], None] | None = None) -> None:
+                 on_edge: Callable[[EdgeRecord], None] | None = None,
+                 world_factory: Callable[[], World] | None = None) -> None:
+        """:param world_factory: a picklable recipe of ``world`` (e.g. ``Scenario.world``);
+        needed for ``config.workers > 1``, which otherwise falls back to one process."""
         graph.check_state_dim(world.state_dim)
+        if config.workers < 1:
+            raise ValueError(f"SearchConfig.workers must be >= 1, got {config.workers}")
         self.original = graph
         self.world, self.learner, self.config, self.seed = world, learner, config, seed
         self.log = log
         self.on_edge = on_edge
+        self.world_factory = world_factory
         self.cache = EdgeCache(world, learner, seed=seed, budget=config.edge_budget,
                                eval_episodes=config.eval_episodes, directory=cache_dir)
         self.edge_records: dict[str, EdgeRecord] = {}
@@ -149,9 +158,31 @@ class Search:
         self._tried: set[str] = set()
 
     # ------------------------------------------------------------------ edges
-    def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeOutcome:
-        task = EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon,
+    def _task(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeTask:
+        return EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon,
                         self.world.edge_reward)
+
+    def _prefetch(self, graph: AbstractGraph, edges: list[tuple[Edge, StartSampler]],
+                  speculative: bool = False) -> None:
+        self.cache.prefetch([self._task(graph, e, s) for e, s in edges], speculative=speculative)
+
+    def _prefetch_frontier(self, graph: AbstractGraph, u: str | None, heap: list,
+                           explored: set[str], start: dict[str, StartSampler]) -> None:
+        """Hand the out-edges of ``u`` (just popped), then speculatively those of the vertices
+        next in the queue, to the pool (nothing without one)."""
+        if self.cache.pool is None:
+            return
+
+        def out(v: str) -> list[tuple[Edge, StartSampler]]:
+            return [(e, start[v]) for e in graph.out_edges(v) if e.target not in explored]
+        if u is not None:
+            self._prefetch(graph, out(u))
+        for _, _, v in sorted(heap):
+            if v not in explored and v not in graph.finals:
+                self._prefetch(graph, out(v), speculative=True)
+
+    def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeOutcome:
+        task = self._task(graph, edge, start)
         before = self.cache.env_steps
         out = self.cache.get(task)
         if out.key not in self.edge_records:
@@ -189,6 +220,7 @@ class Search:
                 while path[-1] != graph.source:
                     path.append(parent[path[-1]].source)
                 return PassResult(graph, tuple(reversed(path)), outcomes)
+            self._prefetch_frontier(graph, u, heap, explored, start)
             for e in graph.out_edges(u):
                 if e.target in explored:
                     continue
@@ -209,6 +241,7 @@ class Search:
                     start[e.target] = StateSetSampler(out.evaluation.arrival_states)
                     heapq.heappush(heap, (nd, tick, e.target))
                     tick += 1
+                    self._prefetch_frontier(graph, None, heap, explored, start)
         return PassResult(graph, None, outcomes)
 
     # ------------------------------------------------------------------ refinement
@@ -236,8 +269,10 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        for cand in candidates(graph, edge.key, rollouts, RefineOptions(k=self.config.avoid_k,
-                                                             margin=self.config.hull_margin)):
+        options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
+        cands = list(candidates(graph, edge.key, rollouts, options))
+        self._prefetch_candidates(graph, cands, start, parent)
+        for cand in cands:
             rec = cand.record.to_dict()
             if cand.graph is None:
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
@@ -278,6 +313,23 @@ class Search:
         self.log(f"    no refinement of {edge} helped; the edge stays as it is")
         return None
 
+    def _prefetch_candidates(self, graph: AbstractGraph, cands: list,
+                             start: dict[str, StartSampler], parent: dict[str, Edge]) -> None:
+        """Hand the first edge of each candidate's local path to the pool (the first
+        candidate's surely, the others on free workers)."""
+        if self.cache.pool is None:
+            return
+        first = True
+        for cand in cands:
+            if cand.graph is None:
+                continue
+            for alternative in cand.alternatives or (cand.local_path,):
+                local = self._local_edges(graph, cand.graph, alternative, start, parent)
+                if local:
+                    self._prefetch(cand.graph, [(local[0], start[local[0].source])],
+                                   speculative=not first)
+                    first = False
+
     @staticmethod
     def _local_edges(old: AbstractGraph, new: AbstractGraph, local_path: tuple[EdgeKey, ...],
                      start: dict[str, StartSampler],
@@ -299,6 +351,18 @@ class Search:
     # ------------------------------------------------------------------ whole run
     def run(self) -> PassResult:
         """Search (and refine) until a path is found or no pass can make progress."""
+        if self.config.workers > 1 and self.world_factory is not None:
+            from autospec.pool import EdgePool
+
+            self.cache.pool = EdgePool(self.world_factory, self.learner, self.config.workers)
+        try:
+            return self._run()
+        finally:
+            if self.cache.pool is not None:
+                self.cache.pool.close()
+                self.cache.pool = None
+
+    def _run(self) -> PassResult:
         graph = self.original
         passes = 0
         while True:

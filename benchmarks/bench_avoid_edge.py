@@ -9,7 +9,9 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``plain``    exploring starts and restarts off;
 * ``explore``  exploring starts only;
 * ``fast``     the preset as shipped (exploring starts + restart after 100k frames without
-  any success).
+  any success);
+* ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
+  cells (``explore_bonus``).
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -36,7 +38,9 @@ from autospec.trainers import PPOConfig, PPOLearner, evaluate_best_mode
 
 VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "explore": dict(restart_after=0),
-            "fast": {}}
+            "fast": {},
+            "bonus": dict(explore_bonus=0.1, explore_cell=1.0),
+            "bonus3": dict(explore_bonus=0.3, explore_cell=1.0)}
 
 
 

@@ -38,6 +38,7 @@ edge_budget = {budget}
 eval_episodes = 500
 final_episodes = 500
 refine = false
+workers = {search_workers}
 [train]
 preset = "fast"
 early_stop_success = 0.95
@@ -47,18 +48,19 @@ LAYOUTS = {"9rooms": ("nine_rooms", 150), "16rooms": ("sixteen_rooms", 180)}
 
 
 
-def scenario_text(suite: str, index: int, budget: int) -> str:
+def scenario_text(suite: str, index: int, budget: int, search_workers: int = 1) -> str:
     from autospec.envs.suites import get_suite
 
     s = get_suite(suite)
     layout, horizon = LAYOUTS[suite]
     body = SCENARIO.format(name=f"dirl_{suite}_{index}", layout=layout, task_horizon=horizon,
-                           formula=s.specs[index - 1], budget=budget)
+                           formula=s.specs[index - 1], budget=budget,
+                           search_workers=search_workers)
     regions = "\n".join(f"{n} = {{ centre = [{n[1]}, {n[2]}] }}" for n in s.regions())
     return body.replace("[spec]", f"[regions]\n{regions}\n[spec]")
 
 
-def _trial(args: tuple[str, int, int, str, int, str]) -> dict[str, Any]:
+def _trial(args: tuple[str, int, int, str, int, str, int]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
@@ -66,8 +68,9 @@ def _trial(args: tuple[str, int, int, str, int, str]) -> dict[str, Any]:
     from autospec.run import run_scenario
     from autospec.scenario import parse_scenario
 
-    suite, index, seed, variant, budget, out = args
-    scen = parse_scenario(scenario_text(suite, index, budget), f"{suite}[{index}]")
+    suite, index, seed, variant, budget, out, search_workers = args
+    scen = parse_scenario(scenario_text(suite, index, budget, search_workers),
+                          f"{suite}[{index}]")
     folder = Path(out) / f"{suite}_{index}" / f"{variant}-seed{seed}"
     if (folder / "result.json").exists():
         return json.loads((folder / "result.json").read_text())
@@ -93,10 +96,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--variants", default="dirl")
     ap.add_argument("--budget", type=int, default=600_000,
                     help="frames per edge (edges stop early at 95%% training success)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="trials run at once")
+    ap.add_argument("--search-workers", type=int, default=1,
+                    help="processes each run learns edges in ([search] workers)")
     ap.add_argument("--out", default="runs/dirl_suites")
+    ap.add_argument("--results", default=None,
+                    help="name of the table in benchmarks/results (default dirl_<suite>)")
     args = ap.parse_args(argv)
-    trials = [(args.suite, i, s, v, args.budget, args.out) for i in parse_seeds(args.specs)
+    trials = [(args.suite, i, s, v, args.budget, args.out, args.search_workers)
+              for i in parse_seeds(args.specs)
               for v in args.variants.split(",") for s in parse_seeds(args.seeds)]
     with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(_trial, trials))
@@ -120,9 +128,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = Path("benchmarks/results")
     out.mkdir(parents=True, exist_ok=True)
     summary = {"suite": args.suite, "seeds": args.seeds, "budget_per_edge": args.budget,
+               "search_workers": args.search_workers, "trials_at_once": args.workers,
                "rows": rows}
-    (out / f"dirl_{args.suite}.json").write_text(json.dumps(summary, indent=2))
-    (out / f"dirl_{args.suite}.md").write_text("\n".join(lines) + "\n")
+    name = args.results or f"dirl_{args.suite}"
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=2))
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
     return summary
 
 

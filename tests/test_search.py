@@ -64,6 +64,27 @@ def test_dijkstra_avoids_the_unlearnable_branch(tmp_path):
         run_scenario(tiny("achieve A or achieve B"), seed=0, out_dir=tmp_path)
 
 
+def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
+    """``workers = 2``: both out-edges of the source are learned at once, in two processes;
+    every number of the result is that of the single-process run."""
+    import dataclasses
+
+    def run(workers: int, folder: str) -> dict:
+        scen = tiny("(achieve A or achieve B); achieve C")
+        scen = dataclasses.replace(scen, search=dataclasses.replace(scen.search,
+                                                                    workers=workers))
+        return run_scenario(scen, seed=0, out_dir=tmp_path / folder, log=lambda s: None).result
+
+    one, two = run(1, "one"), run(2, "two")
+    assert two["search"]["workers"] == 2
+    fields = ("source", "target", "success_probability", "env_steps", "train_steps", "key")
+    assert [{k: e[k] for k in fields} for e in two["edges"]] == \
+        [{k: e[k] for k in fields} for e in one["edges"]]
+    for key in ("success_probability", "env_steps", "path"):
+        assert two[key] == one[key]
+    assert one["path"] == ["start", "B", "C"]
+
+
 def test_killed_run_resumes_from_its_last_edge(tmp_path):
     scen = tmp_path / "two.toml"
     scen.write_text(TINY.replace("FORMULA", "achieve B; achieve C"))

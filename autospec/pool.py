@@ -1,0 +1,96 @@
+"""Learning edge tasks ahead of time in worker processes (one core each).
+
+The search asks for edges one at a time, in Dijkstra's order, but often knows early which ones
+it will ask for next: every out-edge of the vertex it just popped, the out-edges of the next
+vertices in its queue, the first edge of each refinement candidate. ``EdgeCache.prefetch``
+hands those to an :class:`EdgePool`, whose workers learn them while the search waits for the
+one it needs first.
+
+Results do not depend on the number of workers: an edge's training and evaluation draw only
+from generators derived from its task key (in a worker exactly as in the main process, with
+the same single torch thread), and the search consumes outcomes in its own order. Work done
+ahead for an edge the search never asks for costs wall time only: it is not counted in the
+run's env steps.
+
+Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process.
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing as mp
+from multiprocessing.pool import AsyncResult
+from typing import Any, Callable
+
+import torch
+
+from autospec.trainers.protocol import EdgeLearner
+from autospec.world import World
+
+__all__ = ["EdgePool"]
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner) -> None:
+    torch.set_num_threads(1)
+    _WORKER["world"] = world_factory()
+    _WORKER["learner"] = learner
+
+
+def _learn_in_worker(task: Any, key: str, budget: int, eval_episodes: int) -> dict[str, Any]:
+    from autospec.edges import learn_task
+
+    return learn_task(_WORKER["world"], _WORKER["learner"], task, key, budget,
+                      eval_episodes).to_payload()
+
+
+class EdgePool:
+    """``workers`` processes that learn edge tasks (see the module docstring).
+
+    :param world_factory: a picklable callable that builds the search's world.
+    :param learner: the search's learner (pickled into every worker).
+    :param workers: processes (>= 1).
+    """
+
+    def __init__(self, world_factory: Callable[[], World], learner: EdgeLearner,
+                 workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"EdgePool: workers must be >= 1, got {workers}")
+        self.workers = workers
+        config = getattr(learner, "config", None)
+        if getattr(config, "progress_bar", False):   # bars of parallel workers would garble
+            learner = copy.copy(learner)
+            learner.config = config.replace(progress_bar=False)
+        self._pool = mp.get_context("spawn").Pool(workers, _init_worker,
+                                                  (world_factory, learner))
+        self._jobs: dict[str, AsyncResult] = {}
+
+    def submit(self, task: Any, key: str, budget: int, eval_episodes: int,
+               *, speculative: bool = False) -> bool:
+        """Start learning ``task`` (unless it is already under way); a ``speculative`` task is
+        only started while a worker is free. Returns whether the task is (now) under way."""
+        if key in self._jobs:
+            return True
+        if speculative and self.busy() >= self.workers:
+            return False
+        self._jobs[key] = self._pool.apply_async(_learn_in_worker,
+                                                 (task, key, budget, eval_episodes))
+        return True
+
+    def busy(self) -> int:
+        """Tasks started and not yet finished."""
+        return sum(not job.ready() for job in self._jobs.values())
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._jobs
+
+    def take(self, key: str) -> dict[str, Any]:
+        """Wait for ``key``'s task and return its payload (a worker's error is raised here)."""
+        return self._jobs.pop(key).get()
+
+    def close(self) -> None:
+        """Stop the workers, abandoning tasks still under way."""
+        self._pool.terminate()
+        self._pool.join()
+        self._jobs.clear()
