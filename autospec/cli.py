@@ -122,7 +122,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         variants = parse_variants(args.variants)
         outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,
                             address=args.address, workers=args.workers, out_dir=Path(args.out),
-                            resume=args.resume, plots=not args.no_plots)
+                            resume=args.resume, plots=not args.no_plots,
+                            search_workers=args.search_workers)
     except (ValueError, SpecError, SweepError) as e:
         print(f"autospec sweep: {e}", file=sys.stderr)
         return 2
@@ -221,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=int, default=None,
                        help="parallel trials (local: at most the CPU count, default all CPUs; "
                             "ray: CPUs of the local cluster / tasks in flight)")
+    sweep.add_argument("--search-workers", type=int, default=1,
+                       help="processes each trial's search learns edges in (default 1; the "
+                            "result does not depend on it)")
     sweep.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
     sweep.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out; finished trials are not rerun")

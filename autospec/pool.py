@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import copy
 import multiprocessing as mp
+import os
+import threading
+import time
 from multiprocessing.pool import AsyncResult
 from typing import Any, Callable
 
@@ -32,7 +35,18 @@ __all__ = ["EdgePool"]
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner) -> None:
+def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
+    """End this worker when the process that started it is gone (a killed search must not
+    leave workers computing edges nobody will ask for)."""
+    while True:
+        time.sleep(every_s)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
+                 parent: int) -> None:
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     torch.set_num_threads(1)
     _WORKER["world"] = world_factory()
     _WORKER["learner"] = learner
@@ -63,7 +77,7 @@ class EdgePool:
             learner = copy.copy(learner)
             learner.config = config.replace(progress_bar=False)
         self._pool = mp.get_context("spawn").Pool(workers, _init_worker,
-                                                  (world_factory, learner))
+                                                  (world_factory, learner, os.getpid()))
         self._jobs: dict[str, AsyncResult] = {}
 
     def submit(self, task: Any, key: str, budget: int, eval_episodes: int,

@@ -272,6 +272,8 @@ class TrialTask:
     """1-based number of this attempt (counting the trial's earlier sessions)"""
     fault: str | None = None
     """``raise`` / ``exit`` from the :data:`FAULT_ENV` hook, else None"""
+    search_workers: int = 1
+    """processes the trial's search learns edges in (``[search] workers``; same result)"""
 
 
 def finished_result(run_dir: str | os.PathLike, scenario: str, variant: str,
@@ -354,6 +356,11 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
         if task.fault == "raise":
             raise InjectedFault(f"injected fault ({FAULT_ENV}) in attempt {task.attempt}")
         scenario = task.scenario.load(seed=task.seed)
+        if task.search_workers > 1:
+            import dataclasses
+
+            scenario = dataclasses.replace(scenario, search=dataclasses.replace(
+                scenario.search, workers=task.search_workers))
         resume = (run_dir / "run.json").exists()
         run_dir.mkdir(parents=True, exist_ok=True)
         log_file = run_dir / "log.txt"
@@ -850,7 +857,7 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
               variants: Sequence[str] | str = ("autospec",), backend: str = "local",
               address: str | None = None, workers: int | None = None,
               out_dir: str | os.PathLike = "runs/sweep", resume: bool = False,
-              retries: int = 1, plots: bool = True,
+              retries: int = 1, plots: bool = True, search_workers: int = 1,
               log: Callable[[str], None] = print) -> SweepOutcome:
     """Run every (scenario, variant, seed) trial; write the trials' folders and the aggregates.
 
@@ -867,10 +874,14 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
     :param resume: continue the sweep already in ``OUT`` (see the module docstring).
     :param retries: extra attempts a failing trial gets in this session.
     :param plots: write ``OUT/plots/<scenario>/`` with :func:`autospec.plots.compare_runs`.
+    :param search_workers: processes each trial's search learns edges in (see
+        ``autospec/pool.py``; the result does not depend on it).
     :param log: progress messages.
     :raises SweepError: bad arguments, Ray missing, ``OUT`` taken or locked.
     :raises autospec.specs.SpecError: a scenario that does not exist or does not parse.
     """
+    if search_workers < 1:
+        raise SweepError(f"search_workers must be >= 1, got {search_workers}")
     seed_list = parse_seeds(seeds) if isinstance(seeds, str) else list(dict.fromkeys(seeds))
     variant_list = parse_variants(variants)
     if not seed_list:
@@ -956,7 +967,7 @@ def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, Scenari
         mode = fault.mode if fault and (fault.attempts is None or attempt in fault.attempts) \
             else None
         task = TrialTask(refs[rec.scenario], rec.variant, rec.seed, str(state.out / rec.id),
-                         attempt, mode)
+                         attempt, mode, search_workers)
         rec.status = "running"
         running[rec.id] = (rec, isolated, _now())
         backend.submit(rec.id, task)

@@ -61,6 +61,18 @@ def toy_edge(horizon: int) -> tuple[MakeEnv, str]:
 LEVELS = (0.5, 0.8, 0.9)
 
 
+def machine_speed(frames: int = 40_960) -> float:
+    """PPO training frames per second of the ``fast`` preset on a 9-rooms edge that never
+    succeeds (no early stop, no restart): a yardstick for wall times taken on a shared host."""
+    import time
+
+    make_env, _ = rooms_edge((2, 2), 60)
+    cfg = PPOConfig.preset("fast", give_up_after=0, restart_after=0)
+    t0 = time.perf_counter()
+    result = PPOLearner(cfg).train(make_env, frames, torch.Generator().manual_seed(0))
+    return result.env_steps / (time.perf_counter() - t0)
+
+
 def first_reaching(points: Sequence[dict[str, Any]], key: str,
                    level: float) -> dict[str, Any] | None:
     """``{env_steps, wall_time_s}`` of the first point whose ``key`` is at least ``level``."""

@@ -106,8 +106,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     trials = [(args.suite, i, s, v, args.budget, args.out, args.search_workers)
               for i in parse_seeds(args.specs)
               for v in args.variants.split(",") for s in parse_seeds(args.seeds)]
+    from benchmarks.bench_ppo import machine_speed
+
+    speed_before = machine_speed()
     with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(_trial, trials))
+    speeds = [speed_before, machine_speed()]
     rows = []
     for i in parse_seeds(args.specs):
         for v in args.variants.split(","):
@@ -125,10 +129,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     lines += [f"| {args.suite} {r['spec']} | {r['variant']} | {r['success']} | {r['env_steps']} | "
               f"{r['wall_time_s']} | {r['edges_learned']} |" for r in rows]
     print("\n".join(lines))
+    print(f"PPO yardstick (benchmarks.bench_ppo.machine_speed): {speeds[0]:.0f} frames/s before, "
+          f"{speeds[1]:.0f} after")
     out = Path("benchmarks/results")
     out.mkdir(parents=True, exist_ok=True)
     summary = {"suite": args.suite, "seeds": args.seeds, "budget_per_edge": args.budget,
                "search_workers": args.search_workers, "trials_at_once": args.workers,
+               "ppo_frames_per_s_before_after": [round(v) for v in speeds],
                "rows": rows}
     name = args.results or f"dirl_{args.suite}"
     (out / f"{name}.json").write_text(json.dumps(summary, indent=2))

@@ -1,5 +1,6 @@
 """Small end-to-end searches that really train (seconds each)."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -83,6 +84,58 @@ def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
     for key in ("success_probability", "env_steps", "path"):
         assert two[key] == one[key]
     assert one["path"] == ["start", "B", "C"]
+
+
+def _spawned_children(pid: int) -> list[int]:
+    """Live multiprocessing workers whose parent is ``pid`` (read from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat[1]) == pid and stat[0] != "Z" and b"spawn_main" in cmd:
+            out.append(int(d))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_pool_workers_end_when_the_search_is_killed(tmp_path):
+    # start -> A cannot succeed and, with no giving up, would train for minutes
+    scen = tmp_path / "long.toml"
+    scen.write_text(TINY.replace("FORMULA", "achieve A or achieve B")
+                    .replace("edge_budget = 60000", "edge_budget = 5000000")
+                    .replace("[train]", "[train]\ngive_up_after = 0"))
+    cmd = [sys.executable, "-m", "autospec.cli", "run", str(scen), "--out", str(tmp_path / "r"),
+           "--logger", "none", "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while len(workers := _spawned_children(proc.pid)) < 2:
+            assert proc.poll() is None and time.time() < deadline
+            time.sleep(0.2)
+        time.sleep(3)                                   # both are training now
+        os.kill(proc.pid, signal.SIGKILL)               # the search only, not its workers
+        proc.wait()
+        deadline = time.time() + 10
+        while any(_alive(w) for w in workers):
+            assert time.time() < deadline, "pool workers outlived the killed search"
+            time.sleep(0.2)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def test_killed_run_resumes_from_its_last_edge(tmp_path):

@@ -119,6 +119,8 @@ def test_bad_arguments_are_clear(tiny: Path, tmp_path: Path) -> None:
         run_sweep([str(tiny), str(tiny)], out_dir=tmp_path / "o")
     with pytest.raises(SpecError, match="no scenario file"):
         run_sweep([str(tmp_path / "missing.toml")], out_dir=tmp_path / "o")
+    with pytest.raises(SweepError, match="search_workers must be >= 1"):
+        run_sweep([str(tiny)], search_workers=0, out_dir=tmp_path / "o")
 
 
 # -------------------------------------------------------------------- faults (in process)
