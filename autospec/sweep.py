@@ -924,7 +924,8 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
         log(f"sweep into {out}: {len(todo)} trial(s) to run"
             f"{f', {reused} finished already' if reused else ''} ({backend} backend)")
         if todo:
-            _schedule(state, todo, by_name, faults, backend, address, workers, retries, log)
+            _schedule(state, todo, by_name, faults, backend, address, workers, retries, log,
+                      search_workers)
         session["ended"] = _now()
         plot_paths: dict[str, list[Path]] = {}
         if plots:
@@ -948,7 +949,8 @@ def _make_backend(backend: str, address: str | None, workers: int | None, n_todo
 
 def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, ScenarioRef],
               faults: Mapping[str, _Fault], backend_name: str, address: str | None,
-              workers: int | None, retries: int, log: Callable[[str], None]) -> None:
+              workers: int | None, retries: int, log: Callable[[str], None],
+              search_workers: int = 1) -> None:
     """Submit, collect, retry; save the state after every finished attempt."""
     queue: deque[TrialRecord] = deque(todo)
     isolate: deque[TrialRecord] = deque()  # run alone: suspects of a broken process pool

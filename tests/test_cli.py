@@ -25,3 +25,18 @@ def test_show_draws_graph_and_layout(tmp_path, capsys):
     assert "flowchart LR" in capsys.readouterr().out
     assert (tmp_path / "graph.png").stat().st_size > 5_000
     assert (tmp_path / "layout.png").stat().st_size > 5_000
+
+
+def test_bad_worker_counts_are_refused_before_any_work(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "or_refine", "--workers", "0", "--out", str(out), "--logger",
+                 "none"]) == 2
+    assert "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert not out.exists()
+    from autospec.scenario import load_scenario
+    from autospec.search import Search, SearchConfig
+    from autospec.trainers import PPOLearner
+
+    scen = load_scenario("or_refine")
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        Search(scen.graph, scen.world(), PPOLearner(), SearchConfig(workers=0))
