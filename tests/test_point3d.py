@@ -32,8 +32,10 @@ coord = st.floats(-0.2, 0.2, allow_nan=False)
 
 @st.composite
 def boxes(draw: st.DrawFn) -> Box:
-    lo = [draw(st.floats(-0.15, 0.12)) for _ in range(3)]
-    size = [draw(st.floats(0.005, 0.1)) for _ in range(3)]
+    # corners on a 0.1 mm grid: a face at 3e-45 (a float32 subnormal, which CPUs may flush to 0)
+    # would put a state the env keeps outside the wall exactly on its face in float32
+    lo = [draw(st.integers(-1500, 1200)) / 10_000 for _ in range(3)]
+    size = [draw(st.integers(50, 1000)) / 10_000 for _ in range(3)]
     return Box(lo, [a + s for a, s in zip(lo, size)])
 
 
