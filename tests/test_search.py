@@ -114,7 +114,7 @@ def test_pool_workers_end_when_the_search_is_killed(tmp_path):
     # start -> A cannot succeed and, with no giving up, would train for minutes
     scen = tmp_path / "long.toml"
     scen.write_text(TINY.replace("FORMULA", "achieve A or achieve B")
-                    .replace("edge_budget = 60000", "edge_budget = 5000000")
+                    .replace("edge_budget = 60000", "edge_budget = 20000000")
                     .replace("[train]", "[train]\ngive_up_after = 0"))
     cmd = [sys.executable, "-m", "autospec.cli", "run", str(scen), "--out", str(tmp_path / "r"),
            "--logger", "none", "--workers", "2"]
@@ -125,10 +125,12 @@ def test_pool_workers_end_when_the_search_is_killed(tmp_path):
         while len(workers := _spawned_children(proc.pid)) < 2:
             assert proc.poll() is None and time.time() < deadline
             time.sleep(0.2)
-        time.sleep(3)                                   # both are training now
+        time.sleep(3)                                   # both have their edge task
         os.kill(proc.pid, signal.SIGKILL)               # the search only, not its workers
         proc.wait()
-        deadline = time.time() + 10
+        # a worker still importing when its parent died notices once its initializer runs;
+        # without the watchdog each would train its 20M-frame edge for many minutes
+        deadline = time.time() + 60
         while any(_alive(w) for w in workers):
             assert time.time() < deadline, "pool workers outlived the killed search"
             time.sleep(0.2)
