@@ -8,6 +8,7 @@ faults are injected through the documented ``AUTOSPEC_SWEEP_FAULT`` hook.
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -131,9 +132,11 @@ def test_a_trial_that_raises_is_recorded_and_retried_once(tiny: Path, tmp_path: 
     monkeypatch.setenv(FAULT_ENV, "raise:tiny/autospec-seed0@1,raise:tiny/dirl-seed0")
     out = tmp_path / "out"
     outcome = run_sweep([str(tiny)], seeds="0", variants="autospec,dirl", backend="serial",
-                        out_dir=out, log=lambda m: None)
+                        out_dir=out, search_workers=2, log=lambda m: None)
     trials = by_id(outcome)
     flaky, broken = trials["tiny/autospec-seed0"], trials["tiny/dirl-seed0"]
+    result = json.loads((out / "tiny/autospec-seed0/result.json").read_text())
+    assert result["search"]["workers"] == 2          # --search-workers reached the run
     assert (flaky.status, flaky.attempts, flaky.error) == ("done", 2, "")
     assert [h["outcome"] for h in flaky.history] == ["error", "done"]
     assert "InjectedFault" in flaky.history[0]["error"]
