@@ -10,6 +10,7 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``explore``  exploring starts only;
 * ``fast``     the preset as shipped (exploring starts + restart after 100k frames without
   any success);
+* ``restarts`` restarts only (no exploring starts);
 * ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
   cells (``explore_bonus``).
 
@@ -39,6 +40,7 @@ from autospec.trainers import PPOConfig, PPOLearner, evaluate_best_mode
 VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "explore": dict(restart_after=0),
             "fast": {},
+            "restarts": dict(explore_starts=0.0),
             "bonus": dict(explore_bonus=0.1, explore_cell=1.0),
             "bonus3": dict(explore_bonus=0.3, explore_cell=1.0)}
 

@@ -162,7 +162,7 @@ def test_learner_gives_up_after_frames_without_any_success() -> None:
     assert not unlimited.info["gave_up"] and unlimited.env_steps == 6 * 2048
 
 
-def test_exploration_bonus_is_added_to_training_rewards_only() -> None:
+def test_exploration_bonus_changes_what_the_critic_is_fitted_to() -> None:
     make_env = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))  # out of reach
 
     def learner(bonus: float) -> PPOLearner:
