@@ -127,15 +127,17 @@ def test_evaluate_with_a_short_rollout_leaves_episodes_unfinished() -> None:
 
 def test_evaluate_is_reproducible_and_deterministic() -> None:
     from autospec.trainers import PPOLearner
-    policy = PPOLearner().build_policy(4, 2)
+    learner = PPOLearner()
+    policy = learner.build_policy(4, 2)
     make_env = toy_edge_factory()
     a = evaluate(policy, make_env, 32, generator=torch.Generator().manual_seed(3))
     b = evaluate(policy, make_env, 32, generator=torch.Generator().manual_seed(3))
     c = evaluate(policy, make_env, 32, generator=torch.Generator().manual_seed(4))
     assert torch.equal(a.episodes["action"], b.episodes["action"])
     assert not torch.equal(a.start_states, c.start_states)
-    # deterministic acting: the recorded actions are tanh(loc) of the recorded observations
-    assert torch.allclose(a.episodes["action"], torch.tanh(a.episodes["loc"]))
+    # deterministic acting: the recorded actions are bound * tanh(loc) of the observations
+    bound = learner.config.action_bound
+    assert torch.allclose(a.episodes["action"], bound * torch.tanh(a.episodes["loc"]))
     with pytest.raises(ValueError, match="n >= 1"):
         evaluate(policy, make_env, 0)
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from autospec.trainers import (ConfigError, EdgeLearner, PPOConfig, PPOLearner, TrainResult,
+from autospec.trainers import (ConfigError, make_actor, EdgeLearner, PPOConfig, PPOLearner, TrainResult,
                                env_dims, evaluate, load_policy, save_policy)
 from autospec.specs import Box
 
@@ -50,6 +52,8 @@ def test_from_dict_overrides_and_round_trips() -> None:
     ({"restart_after": -1}, ["restart_after"]),
     ({"give_up_after": -2}, ["give_up_after"]),
     ({"early_stop_check": -1}, ["early_stop_check"]),
+    ({"early_stop_trigger": 0.0}, ["early_stop_trigger"]),
+    ({"action_bound": 0.9}, ["action_bound", ">= 1"]),
 ])
 def test_from_dict_rejects_bad_tables_with_a_clear_message(table: dict, words: list[str]) -> None:
     with pytest.raises(ConfigError) as err:
@@ -139,6 +143,32 @@ def test_early_stop_goes_on_when_the_fresh_check_falls_short() -> None:
     assert trusting.stopped_early and trusting.env_steps == 2048
 
 
+def test_early_stop_from_is_the_lower_of_trigger_and_target() -> None:
+    cfg = PPOConfig.preset("fast", early_stop_success=0.95, early_stop_trigger=0.8)
+    assert cfg.early_stop_from == 0.8
+    assert cfg.replace(early_stop_trigger=1.0).early_stop_from == 0.95
+    assert cfg.replace(early_stop_trigger=0.99).early_stop_from == 0.95
+    assert cfg.replace(early_stop_check=0).early_stop_from == 0.95   # no check: no trigger
+    assert cfg.replace(early_stop_success=None).early_stop_from is None
+
+
+def test_a_lower_trigger_checks_while_the_window_is_below_the_target() -> None:
+    # one step per episode; about half of the untrained policy's steps end below y = 1.25,
+    # so the first window holds ~50% successes: under the 0.95 target, over a 0.3 trigger
+    make_env = toy_edge_factory(horizon=1, target=Box([0.0, 0.0], [10.0, 1.25]))
+    cfg = PPOConfig.preset("fast", **SMALL, early_stop_success=0.95, early_stop_window=100,
+                           early_stop_check=64)
+    first = PPOLearner(cfg.replace(early_stop_trigger=1.0)).train(
+        make_env, 2048, torch.Generator().manual_seed(0))
+    assert 0.3 < first.curve[0].window_success_rate < 0.95
+    assert first.info["early_stop_checks"] == []
+    triggered = PPOLearner(cfg.replace(early_stop_trigger=0.3)).train(
+        make_env, 2048, torch.Generator().manual_seed(0))
+    (check,) = triggered.info["early_stop_checks"]
+    assert triggered.stopped_early == (check["p"] >= 0.95)
+    assert triggered.env_steps == 2048 + triggered.info["check_steps"]
+
+
 def test_networks_restart_after_frames_without_any_success() -> None:
     make_env = toy_edge_factory(target=Box([90.0, 90.0], [91.0, 91.0]))  # out of reach
     cfg = PPOConfig.preset("fast", **SMALL, restart_after=4096)
@@ -195,7 +225,8 @@ def test_policy_is_deterministic_at_evaluation_and_weights_round_trip(tmp_path) 
             return module(TensorDict({"observation": obs}, [50]))["action"]
 
     a = act(policy)
-    assert a.shape == (50, 2) and bool((a.abs() <= 1).all())
+    bound = learner.config.action_bound
+    assert a.shape == (50, 2) and bool((a.abs() <= bound).all())
     assert torch.equal(a, act(policy))
     assert not torch.equal(act(policy, ExplorationType.RANDOM), act(policy, ExplorationType.RANDOM))
     path = tmp_path / "edge.pt"
@@ -205,6 +236,26 @@ def test_policy_is_deterministic_at_evaluation_and_weights_round_trip(tmp_path) 
     assert torch.equal(act(loaded), a)
     state = torch.load(path, weights_only=True)
     assert all(isinstance(v, torch.Tensor) for v in state.values())
+
+
+def test_action_bound_puts_the_box_faces_at_a_finite_mean() -> None:
+    """Full speed on the rooms env needs ``v = 1``: a saturated tanh on ``[-1, 1]``, a finite
+    mean on ``[-1.2, 1.2]`` (the env clamps)."""
+    from tensordict import TensorDict
+    from autospec.envs.rooms import action_to_displacement
+    loc = 2.0                                        # tanh(2) = 0.964 < 1 / 1.2 ... 1
+    speeds = []
+    for bound in (1.0, 1.2):
+        actor = make_actor(4, 2, bound=bound)
+        with torch.no_grad():
+            last = actor.module[0].module[0][-1]
+            last.weight.zero_()
+            last.bias.copy_(torch.tensor([loc, 0.0, 0.0, 0.0]))
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            a = actor(TensorDict({"observation": torch.zeros(1, 4)}, [1]))["action"]
+        assert a[0, 0] == pytest.approx(bound * math.tanh(loc), rel=1e-5)
+        speeds.append(float(action_to_displacement(a).norm()))
+    assert speeds[0] < 0.99 and speeds[1] == pytest.approx(1.0)
 
 
 def test_ppo_learns_a_nine_rooms_edge() -> None:

@@ -175,6 +175,10 @@ class PPOConfig(_ConfigBase):
     """hidden layer widths of the actor and the critic MLPs"""
     activation: str = "tanh"
     """hidden activation: tanh | relu | elu"""
+    action_bound: float = 1.0
+    """the policy's TanhNormal covers ``[-action_bound, action_bound]`` per action dimension;
+    the env clamps to ``[-1, 1]``. 1: the box exactly, whose faces (full speed, say) only a
+    saturated tanh reaches; > 1 puts them at a finite pre-tanh mean"""
     explore_starts: float = 0.0
     """fraction of training episodes that start at a state recent training episodes visited
     safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
@@ -205,6 +209,12 @@ class PPOConfig(_ConfigBase):
     sampled actions); when it falls short, training goes on with an emptied window (0: trust
     the window). The window lags the policy: failures take a whole horizon to show up, so a
     policy that just collapsed can still look good there"""
+    early_stop_trigger: float = 1.0
+    """with `early_stop_check`: the window success rate that starts a check (capped at
+    `early_stop_success`: 1 means `early_stop_success` itself). The check still needs
+    `early_stop_success`; a lower trigger
+    lets a policy whose mean action is already good stop while its sampled actions — what the
+    window sees — are still noisy"""
     num_threads: int = 1
     """torch threads while training (0: leave torch's setting); 1 is fastest for small MLPs"""
     progress_bar: bool = False
@@ -212,6 +222,14 @@ class PPOConfig(_ConfigBase):
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
     DEFAULT_PRESET: ClassVar[str] = "fast"
+
+    @property
+    def early_stop_from(self) -> float | None:
+        """The window success rate from which training considers stopping (checks first when
+        `early_stop_check` is set); None: never."""
+        if self.early_stop_success is None or not self.early_stop_check:
+            return self.early_stop_success
+        return min(self.early_stop_success, self.early_stop_trigger)
 
     def __post_init__(self) -> None:
         _positive(self, "num_envs", "frames_per_batch", "minibatch_size", "num_epochs", "lr",
@@ -233,6 +251,12 @@ class PPOConfig(_ConfigBase):
         if self.early_stop_success is not None and not 0.0 < self.early_stop_success <= 1.0:
             raise ConfigError(f"'early_stop_success' must lie in (0, 1], got "
                               f"{self.early_stop_success}")
+        if not 0.0 < self.early_stop_trigger <= 1.0:
+            raise ConfigError(f"'early_stop_trigger' must lie in (0, 1], got "
+                              f"{self.early_stop_trigger}")
+        if not self.action_bound >= 1.0:
+            raise ConfigError(f"'action_bound' must be >= 1 (the env's action box is [-1, 1]), "
+                              f"got {self.action_bound!r}")
         if not self.explore_cell > 0:
             raise ConfigError(f"'explore_cell' must be > 0, got {self.explore_cell!r}")
         _non_negative(self, explore_bonus="(0: off)", give_up_after="frames (0: never)",
@@ -263,7 +287,7 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
                  explore_starts=0.5, restart_after=100_000, give_up_after=400_000,
-                 early_stop_check=256),
+                 early_stop_check=256, early_stop_trigger=0.8, action_bound=1.2),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 

@@ -42,12 +42,14 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "el
 
 
 def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64, 64),
-               activation: str = "tanh") -> ProbabilisticActor:
-    """A TanhNormal policy on ``[-1, 1]^action_dim`` reading ``"observation"``.
+               activation: str = "tanh", bound: float = 1.0) -> ProbabilisticActor:
+    """A TanhNormal policy on ``[-bound, bound]^action_dim`` reading ``"observation"``.
 
     Writes ``"loc"``, ``"scale"``, ``"action"`` and ``"action_log_prob"``. Samples under
-    ExplorationType.RANDOM, returns ``tanh(loc)`` under DETERMINISTIC. The last layer starts
-    near zero (mean action ~0, scale ~1), as in CleanRL.
+    ExplorationType.RANDOM, returns ``bound * tanh(loc)`` under DETERMINISTIC. The last layer
+    starts near zero (mean action ~0, scale ~1), as in CleanRL. With ``bound > 1`` the env's
+    clamp to ``[-1, 1]`` (every env here clamps) makes the faces of the action box reachable
+    at a finite ``loc`` (see ``PPOConfig.action_bound``).
     """
     net = MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=list(hidden_sizes),
               activation_class=ACTIVATIONS[activation])
@@ -58,7 +60,7 @@ def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64,
                               in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
                               distribution_class=TanhNormal,
-                              distribution_kwargs={"low": -1.0, "high": 1.0},
+                              distribution_kwargs={"low": -bound, "high": bound},
                               return_log_prob=True)
 
 
@@ -136,7 +138,8 @@ class PPOLearner:
 
     def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
-        return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation)
+        return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation,
+                          self.config.action_bound)
 
     def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
         """Run PPO on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
@@ -193,7 +196,7 @@ class PPOLearner:
                 optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
                 restarts, last_success = restarts + 1, env_steps
             _report(curve[-1], actor, self.on_batch, bar, clock)
-            if tracker.reached(cfg.early_stop_success):
+            if tracker.reached(cfg.early_stop_from):
                 if not cfg.early_stop_check:
                     stopped = True
                     break
