@@ -31,7 +31,8 @@
     [train]                               # autospec.trainers.config.PPOConfig (preset = "fast")
     [reward]                              # autospec.envs.edge_task.EdgeReward of every edge:
                                           #   scale, success_bonus, violation_penalty,
-                                          #   shaping = "distance" | "progress"
+                                          #   shaping = "distance" | "progress" | "geodesic",
+                                          #   geodesic_cell
 
 Every error names the file, the key and the problem (``SpecError``).
 """

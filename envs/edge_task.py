@@ -49,6 +49,7 @@ from torchrl.envs import Compose, EnvBase, StepCounter, Transform, TransformedEn
 
 from autospec.specs import EVERYTHING, Region, SpecError
 
+from .geodesic import GeodesicField, geodesic_field
 from .samplers import StartSampler
 
 __all__ = [
@@ -60,8 +61,8 @@ __all__ = [
     "target_features",
 ]
 
-SHAPINGS = ("distance", "progress")
-"""the two reward shapings of :class:`EdgeReward`"""
+SHAPINGS = ("distance", "progress", "geodesic")
+"""the reward shapings of :class:`EdgeReward`"""
 
 DEFAULT_SCALE = 100.0
 """Robustness scale used when the base env's state spec is unbounded."""
@@ -129,13 +130,21 @@ class EdgeReward:
     violation_penalty: float | None = None
     """Subtracted on the step that leaves the safety region; None: the horizon."""
     shaping: str = "distance"
-    """"distance" (the target robustness after each step, DiRL's) or "progress" (its change
-    over the step: potential-based, detours are not penalised)."""
+    """"distance" (the target robustness after each step, DiRL's), "progress" (its change
+    over the step: potential-based, detours are not penalised) or "geodesic" ("distance" with
+    the length of the shortest path through free and safe space instead of the straight
+    line; rooms worlds only, see `autospec.envs.geodesic`)."""
+    geodesic_cell: float = 0.25
+    """Grid cell side of the "geodesic" distance, in state units (resolves passages about
+    two cells wide)."""
 
     def __post_init__(self) -> None:
         if self.shaping not in SHAPINGS:
             raise ValueError(f"EdgeReward.shaping must be one of {list(SHAPINGS)}, got "
                              f"{self.shaping!r}")
+        if not (math.isfinite(self.geodesic_cell) and self.geodesic_cell > 0):
+            raise ValueError(f"EdgeReward.geodesic_cell must be a positive finite number, got "
+                             f"{self.geodesic_cell}")
         if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
         for what in ("success_bonus", "violation_penalty"):
@@ -165,12 +174,13 @@ class EdgeTaskTransform(Transform):
     :param scale: robustness scale of the reward (resolved, > 0).
     :param success_bonus: reward added on success.
     :param violation_penalty: reward subtracted on violation.
-    :param shaping: "distance" or "progress" (see :class:`EdgeReward`).
+    :param shaping: "distance", "progress" or "geodesic" (see :class:`EdgeReward`).
+    :param geodesic: the distance field "geodesic" shaping measures with.
     """
 
     def __init__(self, target: Region, safety: Region, state_dim: int, *, scale: float,
                  success_bonus: float, violation_penalty: float,
-                 shaping: str = "distance") -> None:
+                 shaping: str = "distance", geodesic: GeodesicField | None = None) -> None:
         super().__init__(in_keys=["state", "observation"],
                          out_keys=["observation", "reward", "success", "violated"])
         target.check_state_dim(state_dim, where="edge target")
@@ -182,6 +192,10 @@ class EdgeTaskTransform(Transform):
         self.success_bonus = float(success_bonus)
         self.violation_penalty = float(violation_penalty)
         self.progress = shaping == "progress"
+        if (shaping == "geodesic") != (geodesic is not None):
+            raise ValueError("EdgeTaskTransform: a geodesic field goes with shaping='geodesic' "
+                             "and only with it")
+        self.geodesic = geodesic
         self.anchor = target_anchor(target, state_dim)
         self.num_features = num_target_features(state_dim)
 
@@ -204,7 +218,7 @@ class EdgeTaskTransform(Transform):
         safe = self.safety.robustness(state) > 0
         success = (rho > 0) & safe
         violated = ~safe
-        shaped = self._potential(rho)
+        shaped = self._potential(rho if self.geodesic is None else self._geodesic_rho(rho, state))
         if self.progress:
             shaped = shaped - self._potential(self.target.robustness(tensordict.get("state")))
         reward = shaped + self.success_bonus * success - self.violation_penalty * violated
@@ -216,6 +230,12 @@ class EdgeTaskTransform(Transform):
         next_tensordict.set("done", next_tensordict.get("done") | end)
         self._observe(next_tensordict)
         return next_tensordict
+
+    def _geodesic_rho(self, rho: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """Outside the target: minus the longer of the straight and the geodesic distance
+        (the grid can put a state's cell at distance 0 while the state is not yet in)."""
+        far = torch.maximum(-rho, self.geodesic(state).to(rho.dtype))
+        return torch.where(rho > 0, rho, -far)
 
     def _potential(self, rho: torch.Tensor) -> torch.Tensor:
         return rho.clamp(-self.scale, self.scale) / self.scale
@@ -278,8 +298,22 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
                              f"n=2, expected (2, {state_dim})")
         base_env.set_start_sampler(start_sampler)
     scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
+    field = None
+    if reward.shaping == "geodesic":
+        field = _geodesic(base_env, target, safety, reward.geodesic_cell)
+        scale = reward.scale or max(scale, field.max_distance)
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
     task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
                              success_bonus=reward.success_bonus, violation_penalty=penalty,
-                             shaping=reward.shaping)
+                             shaping=reward.shaping, geodesic=field)
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))
+
+
+def _geodesic(base_env: EnvBase, target: Region, safety: Region, cell: float) -> GeodesicField:
+    """The geodesic field of an edge on a base env whose ``layout`` lists its free boxes."""
+    layout = getattr(base_env, "layout", None)
+    if not hasattr(layout, "free_boxes"):
+        raise ValueError(f"make_edge_env: shaping='geodesic' needs a rooms world (a base env "
+                         f"with a layout of free boxes); {type(base_env).__name__} has none — "
+                         f"use shaping='distance' or 'progress'")
+    return geodesic_field(layout.free_boxes(), target, safety, cell)

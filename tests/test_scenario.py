@@ -92,7 +92,7 @@ def test_default_scenario_parses():
      r"\[reward\].success_bonus: expected a number"),
     (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\]: EdgeReward.scale must be"),
     (("[train]", "[reward]\nshaping = \"sparse\"\n[train]"),
-     r"\[reward\].shaping: expected one of \['distance', 'progress'\]"),
+     r"\[reward\].shaping: expected one of \['distance', 'progress', 'geodesic'\]"),
 ])
 def test_bad_scenarios_name_file_key_and_problem(change, message):
     old, new = change

@@ -1,0 +1,104 @@
+"""Geodesic distance fields and the "geodesic" edge reward shaping."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autospec.envs.edge_task import EdgeReward, EdgeTaskTransform, make_edge_env
+from autospec.envs.geodesic import GeodesicField, geodesic_field
+from autospec.envs.layouts import NINE_ROOMS, room_centre
+from autospec.envs.rooms import RoomsEnv
+from autospec.envs.samplers import FixedSampler
+from autospec.specs import EVERYTHING, Box
+
+OPEN = (Box((0.0, 0.0), (10.0, 10.0)),)
+CORNER = Box((0.0, 0.0), (1.0, 1.0))
+R00, R10, R20 = room_centre(0, 0), room_centre(1, 0), room_centre(2, 0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1.0, 9.9), st.floats(1.0, 9.9))
+def test_in_open_space_the_field_is_the_straight_distance_within_the_grid_error(x, y) -> None:
+    field = geodesic_field(OPEN, CORNER, EVERYTHING, 0.1)
+    d = float(field(torch.tensor([[x, y]]))[0])
+    straight = float(CORNER.robustness(torch.tensor([[x, y]]))[0]) * -1.0
+    # the 8-connected grid over-estimates by at most 1 / cos(22.5 deg) - 1 (~8%), plus cells
+    assert straight - 0.15 <= d <= straight * 1.0824 + 0.3
+
+
+def test_walls_make_the_way_round_through_the_door() -> None:
+    field = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.1)
+    # R00 and R20 are joined through R10 by two centred doors: the straight way is the way
+    assert float(field(torch.tensor([[4.0, 4.0]]))[0]) == pytest.approx(19.0, abs=0.3)
+    # from the corner of R00 the path bends at the door (4, 9) -> (9.x, 4) ...
+    corner = float(field(torch.tensor([[1.0, 7.5]]))[0])
+    assert corner > math.dist((1.0, 7.5), (23.0, 5.0)) + 0.3
+    # ... and a state in a wall, or one that cannot reach the target, is infinitely far
+    assert math.isinf(float(field(torch.tensor([[9.0, 1.0]]))[0]))
+
+
+def test_the_safety_region_is_avoided_and_can_cut_the_target_off() -> None:
+    around = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING - R10, 0.1)
+    straight = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.1)
+    s = torch.tensor([[4.0, 4.0]])
+    assert float(around(s)[0]) > float(straight(s)[0]) + 0.3       # round R10's centre
+    assert math.isinf(float(around(torch.tensor([[14.0, 4.0]]))[0]))  # inside R10: unsafe
+    # a safety region that closes the door between R10 and R20 cuts R20 off from R00
+    door = Box((18.0, 0.0), (20.0, 28.0))
+    cut = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING - door, 0.1)
+    assert math.isinf(float(cut(s)[0]))
+    assert cut.max_distance > 0.0 and cut.open_cells < straight.open_cells
+
+
+def test_bad_fields_are_refused_and_fields_are_shared() -> None:
+    with pytest.raises(ValueError, match="cell must be a positive"):
+        GeodesicField(OPEN, CORNER, EVERYTHING, 0.0)
+    with pytest.raises(ValueError, match="2-D only"):
+        GeodesicField((Box((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),), CORNER, EVERYTHING, 0.1)
+    a = geodesic_field(OPEN, CORNER, EVERYTHING, 0.5)
+    assert geodesic_field(OPEN, CORNER, EVERYTHING, 0.5) is a
+    assert geodesic_field(OPEN, CORNER, EVERYTHING, 0.25) is not a
+
+
+def _first_step(shaping: str, start: tuple[float, float], safety=EVERYTHING):
+    """The reward of standing still at ``start`` (edge to R20) and the transform."""
+    env = make_edge_env(RoomsEnv(NINE_ROOMS, 1, seed=0), R20, safety,
+                        FixedSampler(torch.tensor(start)), horizon=5,
+                        reward=EdgeReward(shaping=shaping, geodesic_cell=0.1))
+    (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
+    td = env.reset()
+    td["action"] = torch.tensor([[-1.0, 0.0]])          # speed 0: stay where you are
+    return float(env.step(td)["next", "reward"][0, 0]), transform
+
+
+def test_geodesic_shaping_pays_minus_the_path_length_left() -> None:
+    # in front of R10's centre the straight line crosses it: the geodesic is longer
+    start, safety = (12.9, 4.0), EVERYTHING - R10
+    straight, plain = _first_step("distance", start, safety)
+    geo, transform = _first_step("geodesic", start, safety)
+    assert transform.scale >= plain.scale == pytest.approx(math.hypot(28.0, 28.0))
+    d = float(transform.geodesic(torch.tensor([start]))[0])
+    assert geo == pytest.approx(-d / transform.scale, abs=1e-5)
+    assert -geo * transform.scale > -straight * plain.scale + 0.5
+    # where the straight line is free, both agree up to the grid
+    straight, plain = _first_step("distance", (4.0, 4.0))
+    geo, transform = _first_step("geodesic", (4.0, 4.0))
+    assert geo * transform.scale == pytest.approx(straight * plain.scale, abs=0.3)
+
+
+def test_geodesic_shaping_needs_a_rooms_world() -> None:
+    from autospec.envs.point3d import Point3DEnv
+    with pytest.raises(ValueError, match="shaping='geodesic' needs a rooms world"):
+        make_edge_env(Point3DEnv(1), Box((0.0, 0.0, 0.0), (0.1, 0.1, 0.1)),
+                      reward=EdgeReward(shaping="geodesic"))
+    with pytest.raises(ValueError, match="geodesic_cell"):
+        EdgeReward(shaping="geodesic", geodesic_cell=-1.0)
+    with pytest.raises(ValueError, match="geodesic field goes with"):
+        EdgeTaskTransform(R20, EVERYTHING, 2, scale=1.0, success_bonus=1.0,
+                          violation_penalty=1.0, shaping="distance",
+                          geodesic=geodesic_field(OPEN, CORNER, EVERYTHING, 0.5))
