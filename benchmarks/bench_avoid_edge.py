@@ -12,7 +12,9 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
   any success);
 * ``restarts`` restarts only (no exploring starts);
 * ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
-  cells (``explore_bonus``).
+  cells (``explore_bonus``);
+* ``box``      ``fast`` as it was before ``action_bound`` and ``early_stop_trigger``: the policy
+  on the action box exactly, checks only once the window reaches the target.
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -42,7 +44,8 @@ VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "fast": {},
             "restarts": dict(explore_starts=0.0),
             "bonus": dict(explore_bonus=0.1, explore_cell=1.0),
-            "bonus3": dict(explore_bonus=0.3, explore_cell=1.0)}
+            "bonus3": dict(explore_bonus=0.3, explore_cell=1.0),
+            "box": dict(action_bound=1.0, early_stop_trigger=1.0)}
 
 
 

@@ -1,10 +1,12 @@
 """The rooms world: a point robot among walls and doors, ``N`` copies stepped in one tensor call.
 
 Dynamics (one pure function, :func:`rooms_step`). The action ``(v, theta)`` in ``[-1, 1]^2`` is
-clipped to that box and mapped to a displacement (:func:`action_to_displacement`)::
+mapped to a displacement (:func:`action_to_displacement`); ``v`` is clipped to ``[-1, 1]``, and
+``theta`` outside it wraps round (a heading is periodic, so a policy whose actions overshoot the
+box, ``PPOConfig.action_bound > 1``, turns on and has no preferred direction at the faces)::
 
-    speed = MAX_STEP * (v + 1) / 2        in [0, 1]
-    angle = pi * theta                    in [-pi, pi]
+    speed = MAX_STEP * (clip(v) + 1) / 2  in [0, 1]
+    angle = pi * theta                    (theta = 1 and theta = -1: the same heading)
     s'    = s + speed * (cos angle, sin angle)
 
 so the zero action moves half a unit along ``+x`` and every displacement of length ``<= 1`` is
@@ -112,14 +114,13 @@ def layout_tensors(layout: RoomsLayout) -> LayoutTensors:
 
 
 def action_to_displacement(action: torch.Tensor) -> torch.Tensor:
-    """Map actions ``(v, theta)`` ``[..., 2]`` (clipped to ``[-1, 1]``) to displacements.
+    """Map actions ``(v, theta)`` ``[..., 2]`` to displacements (``v`` clipped to ``[-1, 1]``).
 
     ``speed = MAX_STEP * (v + 1) / 2``, ``angle = pi * theta``,
     ``displacement = speed * (cos angle, sin angle)`` — exactly what :func:`rooms_step` adds.
     """
-    a = action.clamp(-1.0, 1.0)
-    speed = a[..., 0] * (0.5 * MAX_STEP) + 0.5 * MAX_STEP
-    angle = a[..., 1] * math.pi
+    speed = action[..., 0].clamp(-1.0, 1.0) * (0.5 * MAX_STEP) + 0.5 * MAX_STEP
+    angle = action[..., 1] * math.pi
     return torch.stack((speed * torch.cos(angle), speed * torch.sin(angle)), dim=-1)
 
 
@@ -187,7 +188,7 @@ def _step_columns(sx32: torch.Tensor, sy32: torch.Tensor, a0: torch.Tensor, a1: 
     loop; eager mode runs it as ~90 small ops.
     """
     speed = a0.clamp(-1.0, 1.0) * (0.5 * MAX_STEP) + 0.5 * MAX_STEP
-    angle = a1.clamp(-1.0, 1.0) * math.pi
+    angle = a1 * math.pi
     ex32 = sx32 + speed * torch.cos(angle)
     ey32 = sy32 + speed * torch.sin(angle)
     # geometry in float64 on the float32 segment actually taken (exact differences)
@@ -283,7 +284,8 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
         self.compile_dynamics = compile_dynamics
         self.action_noise = float(action_noise)
         """std of Gaussian noise added to every action before the move (actuation noise;
-        drawn with :attr:`generator`, clipped back into ``[-1, 1]``); 0: deterministic"""
+        drawn with :attr:`generator`; the step then clips ``v`` and wraps ``theta``); 0:
+        deterministic"""
         self.generator = torch.Generator().manual_seed(int(seed))
         self._sampler: StartSampler = (
             start_sampler if start_sampler is not None
@@ -352,7 +354,7 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
         action = tensordict.get("action")
         if self.action_noise:
             noise = torch.randn(action.shape, generator=self.generator) * self.action_noise
-            action = (action + noise.to(action.dtype)).clamp(-1.0, 1.0)
+            action = action + noise.to(action.dtype)       # the step clips v, wraps theta
         new = rooms_step(self._state, action, self.tables, compiled=self.compile_dynamics)
         self._state = new
         false = torch.zeros(self.num_envs, 1, dtype=torch.bool)

@@ -223,6 +223,14 @@ def test_action_mapping():
     assert (torch.linalg.vector_norm(action_to_displacement(
         torch.rand(1000, 2, generator=torch.Generator().manual_seed(0)) * 4 - 2), dim=-1)
             <= 1 + 1e-6).all()
+    # beyond the box: the speed clips, the heading wraps round (no direction is preferred)
+    over = torch.tensor([[1.3, 1.2], [1.0, 0.4], [-0.2, -1.25]])
+    same = torch.tensor([[1.0, -0.8], [1.0, -1.6], [-0.2, 0.75]])
+    assert torch.allclose(action_to_displacement(over), action_to_displacement(same), atol=1e-6)
+    tables = layout_tensors(NINE_ROOMS)
+    start = torch.tensor([[4.0, 4.0]] * 3)
+    assert torch.allclose(rooms_step(start, over, tables), rooms_step(start, same, tables),
+                          atol=1e-5)
 
 
 @pytest.mark.parametrize("start, disp, moves", [
