@@ -14,7 +14,8 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
   cells (``explore_bonus``);
 * ``box``      ``fast`` as it was before ``action_bound`` and ``early_stop_trigger``: the policy
-  on the action box exactly, checks only once the window reaches the target.
+  on the action box exactly, checks only once the window reaches the target;
+* ``trigger``  ``fast`` with the policy on the action box exactly; ``bound11``: on ``[-1.1, 1.1]``.
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -45,7 +46,9 @@ VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "restarts": dict(explore_starts=0.0),
             "bonus": dict(explore_bonus=0.1, explore_cell=1.0),
             "bonus3": dict(explore_bonus=0.3, explore_cell=1.0),
-            "box": dict(action_bound=1.0, early_stop_trigger=1.0)}
+            "box": dict(action_bound=1.0, early_stop_trigger=1.0),
+            "trigger": dict(action_bound=1.0),
+            "bound11": dict(action_bound=1.1)}
 
 
 

@@ -1,4 +1,5 @@
 import pytest
+import torch
 
 from autospec.scenario import DEFAULT_SCENARIO, load_scenario, parse_scenario
 from autospec.specs import SpecError
@@ -57,6 +58,14 @@ def test_reward_table_reaches_every_edge_task():
     env = task.env_factory(world)(4)
     (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
     assert transform.violation_penalty == 7.0 and transform.progress
+    geo = parse_scenario(GOOD.replace("[train]", "[reward]\nshaping = \"geodesic\"\n"
+                                                 "geodesic_cell = 0.5\n[train]")).world()
+    geo_env = EdgeTask(task.start, G, sc.regions["SAFE"], 20, geo.edge_reward).env_factory(geo)(2)
+    (geo_transform,) = [t for t in geo_env.transform if isinstance(t, EdgeTaskTransform)]
+    assert geo_transform.geodesic is not None and geo_transform.geodesic.cell == 0.5
+    # the layout's own walls: the blocked door (2,1)-(2,2) makes R21's way to G go round
+    r21 = torch.tensor([[24.0, 14.0]])
+    assert float(geo_transform.geodesic(r21)[0]) > 14.0
     default = EdgeTask(task.start, G, sc.regions["SAFE"], 20)
     learner = PPOLearner()
     assert task.key(learner, 0) != default.key(learner, 0)   # a different task, a new cache entry
@@ -91,6 +100,8 @@ def test_default_scenario_parses():
     (("[train]", "[reward]\nsuccess_bonus = \"big\"\n[train]"),
      r"\[reward\].success_bonus: expected a number"),
     (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\]: EdgeReward.scale must be"),
+    (("[train]", "[reward]\nshaping = \"geodesic\"\ngeodesic_cell = 0\n[train]"),
+     r"\[reward\]: EdgeReward.geodesic_cell must be"),
     (("[train]", "[reward]\nshaping = \"sparse\"\n[train]"),
      r"\[reward\].shaping: expected one of \['distance', 'progress', 'geodesic'\]"),
 ])
