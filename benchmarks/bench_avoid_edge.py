@@ -13,9 +13,10 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``restarts`` restarts only (no exploring starts);
 * ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
   cells (``explore_bonus``);
-* ``box``      ``fast`` as it was before ``action_bound`` and ``early_stop_trigger``: the policy
-  on the action box exactly, checks only once the window reaches the target;
-* ``trigger``  ``fast`` with the policy on the action box exactly; ``bound11``: on ``[-1.1, 1.1]``.
+* ``box``      ``fast`` as it was before ``early_stop_trigger``: checks only once the window
+  reaches the target;
+* ``trigger``  ``fast`` as shipped, spelled out (``action_bound = 1``);
+* ``bound11``, ``bound12``  ``fast`` with the policy on ``[-1.1, 1.1]`` / ``[-1.2, 1.2]``.
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -48,7 +49,8 @@ VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "bonus3": dict(explore_bonus=0.3, explore_cell=1.0),
             "box": dict(action_bound=1.0, early_stop_trigger=1.0),
             "trigger": dict(action_bound=1.0),
-            "bound11": dict(action_bound=1.1)}
+            "bound11": dict(action_bound=1.1),
+            "bound12": dict(action_bound=1.2)}
 
 
 
