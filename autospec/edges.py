@@ -24,11 +24,12 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 
 from autospec.envs.edge_task import EdgeReward, make_edge_env
+from autospec.envs.geodesic import geodesic_field
 from autospec.envs.samplers import StartSampler
 from autospec.io import atomic_torch_save, atomic_write_json, read_json
 from autospec.specs import Region
-from autospec.trainers.evaluate import EvalResult, FixedModePolicy, evaluate_best_mode
-from autospec.trainers.protocol import EdgeLearner, env_dims
+from autospec.trainers.evaluate import EvalResult, FixedModePolicy, evaluate, evaluate_best_mode
+from autospec.trainers.protocol import EdgeLearner, draw_seed, env_dims
 from autospec.world import World, sampler_fingerprint
 
 if TYPE_CHECKING:
@@ -135,21 +136,56 @@ def edge_generator(key: str, purpose: str) -> torch.Generator:
     return torch.Generator().manual_seed(int(digest[:15], 16))
 
 
+REACH_CHECK_STARTS = 256
+"""start states drawn to decide whether an edge's target can be reached at all"""
+REACH_CHECK_CELL = 0.25
+"""grid cell side of that check, in state units"""
+
+
+def unreachable_reason(world: World, task: EdgeTask, key: str) -> str | None:
+    """Why no policy can complete ``task`` — its target cut off from every start state by
+    walls and the safety region (rooms worlds; :class:`~autospec.envs.geodesic.GeodesicField`,
+    which over-approximates paths) — or None when a path may exist or the world has no map
+    (``World.free_boxes``)."""
+    if world.free_boxes is None:
+        return None
+    starts = task.start(REACH_CHECK_STARTS, edge_generator(key, "reach"))
+    field = geodesic_field(world.free_boxes, task.target, task.safety, REACH_CHECK_CELL)
+    if bool(field.reaches(starts).any()):
+        return None
+    return (f"no path through free and safe space from any of {REACH_CHECK_STARTS} start states "
+            f"to the target (geodesic check on {REACH_CHECK_CELL}-unit cells): not trained")
+
+
 def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, budget: int,
                eval_episodes: int) -> EdgeOutcome:
     """Train ``learner`` on ``task`` for ``budget`` frames and evaluate the policy on
-    ``eval_episodes`` episodes (one batched rollout per action mode)."""
+    ``eval_episodes`` episodes (one batched rollout per action mode). A task whose target
+    cannot be reached at all (:func:`unreachable_reason`) is not trained: its untrained policy
+    is evaluated, so that the search and the refinement operators see real rollouts."""
     make_env = task.env_factory(world)
-    t0 = time.perf_counter()
-    result = learner.train(make_env, budget, edge_generator(key, "train"))
-    wall = time.perf_counter() - t0
-    ev, deterministic, eval_steps = evaluate_best_mode(result.policy, make_env, eval_episodes,
-                                                       generator=edge_generator(key, "eval"))
     probe = make_env(1)
     dims = env_dims(probe)
     probe.close()
-    return EdgeOutcome(key, result.policy, ev, result.env_steps, wall,
-                       [c.to_dict() for c in result.curve], eval_steps, info=dict(result.info),
+    t0 = time.perf_counter()
+    unreachable = unreachable_reason(world, task, key)
+    if unreachable is None:
+        result = learner.train(make_env, budget, edge_generator(key, "train"))
+        policy, steps, curve, info = (result.policy, result.env_steps,
+                                      [c.to_dict() for c in result.curve], dict(result.info))
+    else:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(draw_seed(edge_generator(key, "init")))
+            policy = learner.build_policy(*dims)
+        steps, curve, info = 0, [], {"unreachable": unreachable}
+    wall = time.perf_counter() - t0
+    if unreachable is None:
+        ev, deterministic, eval_steps = evaluate_best_mode(
+            policy, make_env, eval_episodes, generator=edge_generator(key, "eval"))
+    else:                                   # no mode can succeed: one evaluation is enough
+        ev = evaluate(policy, make_env, eval_episodes, generator=edge_generator(key, "eval"))
+        deterministic, eval_steps = True, ev.env_steps
+    return EdgeOutcome(key, policy, ev, steps, wall, curve, eval_steps, info=info,
                        deterministic=deterministic, dims=dims)
 
 

@@ -191,7 +191,8 @@ class Search:
             rec = EdgeRecord(edge.source, edge.target, ev.p, ev.ci,
                              self.cache.env_steps - before, out.train_steps, out.train_wall_s,
                              "bad" if bad else "learned",
-                             f"no success in {ev.n} evaluation episodes" if bad else "",
+                             out.info.get("unreachable")
+                             or (f"no success in {ev.n} evaluation episodes" if bad else ""),
                              out.key, out.curve)
             self.edge_records[out.key] = rec
             how = "reloaded" if out.reloaded else f"{out.train_steps} frames"

@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 
 from autospec.envs.edge_task import EdgeReward
 from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler
-from autospec.specs import Region
+from autospec.specs import Box, Region
 
 __all__ = ["World", "sampler_fingerprint"]
 
@@ -44,6 +44,9 @@ class World:
     """``draw(ax, regions=..., trajectories=..., success=...)``: a picture of the world"""
     edge_reward: EdgeReward = EdgeReward()
     """the shaped reward of every edge task (the scenario's ``[reward]`` table)"""
+    free_boxes: tuple[Box, ...] | None = None
+    """boxes whose union is free space, for worlds that have such a map (the rooms worlds);
+    lets the search skip edges whose target no path reaches (``edges.unreachable_reason``)"""
 
 
 def sampler_fingerprint(sampler: StartSampler) -> str:

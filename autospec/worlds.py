@@ -159,7 +159,8 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
             return plot_rooms(layout, ax=ax, **kw)
 
         return World(f"{kind}:{layout.name}", make_rooms, initial, 2, edge_h, task_h,
-                     tuple(regions.items()), draw, scenario.reward)
+                     tuple(regions.items()), draw, scenario.reward,
+                     free_boxes=layout.free_boxes())
     if kind in ("point3d", "panda"):
         from autospec.envs.panda import make_panda_wall_env
 

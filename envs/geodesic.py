@@ -117,6 +117,23 @@ class GeodesicField:
         return self.distance[i, j]
 
 
+    def reaches(self, state: torch.Tensor) -> torch.Tensor:
+        """``[...]`` bool: whether the target can be reached from each state ``[..., 2]``.
+
+        Over-approximates (never says False for a state that has a path): open cells cover free
+        space and more, and a state counts if any cell of its 3x3 neighbourhood has a finite
+        distance, so a state on a cell boundary is not judged by the closed cell next to it.
+        """
+        ij = torch.floor((state.double() - torch.from_numpy(self.origin)) / self.cell).long()
+        found = torch.zeros(state.shape[:-1], dtype=torch.bool)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                i = (ij[..., 0] + di).clamp(0, self.shape[0] - 1)
+                j = (ij[..., 1] + dj).clamp(0, self.shape[1] - 1)
+                found |= torch.isfinite(self.distance[i, j])
+        return found
+
+
 _CACHE: OrderedDict[tuple, GeodesicField] = OrderedDict()
 _CACHE_SIZE = 32
 

@@ -102,3 +102,29 @@ def test_geodesic_shaping_needs_a_rooms_world() -> None:
         EdgeTaskTransform(R20, EVERYTHING, 2, scale=1.0, success_bonus=1.0,
                           violation_penalty=1.0, shaping="distance",
                           geodesic=geodesic_field(OPEN, CORNER, EVERYTHING, 0.5))
+
+
+def test_reaches_over_approximates_and_tolerates_states_on_cell_boundaries() -> None:
+    sealed = EVERYTHING - Box((18.0, 0.0), (20.0, 8.0)) - Box((20.0, 8.0), (28.0, 10.0))
+    field = GeodesicField(NINE_ROOMS.free_boxes(), R20, sealed, 0.25)
+    assert not bool(field.reaches(torch.tensor([[4.0, 4.0], [14.0, 4.0]])).any())   # R20 cut off
+    assert bool(field.reaches(torch.tensor([[24.0, 4.0]])).all())                  # inside it
+    open_ = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.25)
+    # (8.0, 4.0): on the boundary between a room cell and a door cell; (0.0, 0.0): a corner
+    edge_states = torch.tensor([[8.0, 4.0], [0.0, 0.0], [4.0, 8.0]])
+    assert bool(open_.reaches(edge_states).all())
+
+
+def test_unreachable_edges_are_named_only_in_worlds_with_a_map() -> None:
+    import dataclasses
+    from autospec.edges import EdgeTask, unreachable_reason
+    from autospec.envs.samplers import RegionSampler
+    from autospec.world import World
+    start = RegionSampler(R00, 2)
+    sealed = EVERYTHING - Box((18.0, 0.0), (20.0, 8.0)) - Box((20.0, 8.0), (28.0, 10.0))
+    blind = World("no map", lambda n: RoomsEnv(NINE_ROOMS, n), start, 2)
+    mapped = dataclasses.replace(blind, free_boxes=NINE_ROOMS.free_boxes())
+    cut, open_ = EdgeTask(start, R20, sealed, 20), EdgeTask(start, R20, EVERYTHING, 20)
+    assert unreachable_reason(blind, cut, "0" * 20) is None
+    assert "no path through free and safe space" in unreachable_reason(mapped, cut, "0" * 20)
+    assert unreachable_reason(mapped, open_, "0" * 20) is None

@@ -58,6 +58,11 @@ def test_dijkstra_avoids_the_unlearnable_branch(tmp_path):
     assert edges[("start", "A")]["status"] == "bad"
     assert edges[("start", "A")]["success_probability"] == 0.0
     assert res["path"] == ["start", "B"]
+    # room (0, 1) is walled in: the geodesic check says so and nothing is spent on training
+    assert "no path through free and safe space" in edges[("start", "A")]["reason"]
+    assert edges[("start", "A")]["train_steps"] == 0
+    assert 0 < edges[("start", "A")]["env_steps"] <= 200 * 30      # one evaluation
+    assert edges[("start", "B")]["train_steps"] > 0
     assert res["success_probability"] >= 0.8
     assert res["soundness"]["violations"] == 0
     assert (tmp_path / "result.json").exists() and (tmp_path / "graph_refined.json").exists()
