@@ -286,14 +286,14 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     # The early-stop check starts at a window of 0.8 (the mean action is usually ahead of the
     # sampled ones). action_bound stays 1: 1.1 and 1.2 sped up a tight 20-step edge but lost
     # the avoid edge on 2-3 of 10 seeds (benchmarks/results/avoid_edge_bound.json). The
-    # count-based bonus 0.3 over unit cells: the avoid edge on 10 of 10 seeds in 264k frames
-    # on average, against 9 of 10 in 409k without it (avoid_edge_bonus3_trigger.json).
+    # count-based bonus 0.3 over unit cells stays off: it solved the avoid edge on 10 of 10
+    # bench seeds (avoid_edge_bonus3_trigger.json) but the 9-rooms suite with it failed the
+    # same share of runs and took longer on spec 5 (dirl_9rooms_bonus.md).
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
                  explore_starts=0.5, restart_after=100_000, give_up_after=400_000,
-                 early_stop_check=256, early_stop_trigger=0.8, explore_bonus=0.3,
-                 explore_cell=1.0),
+                 early_stop_check=256, early_stop_trigger=0.8),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 
