@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Mapping, TypeVar
 
 __all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS"]
