@@ -169,21 +169,21 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
     probe.close()
     t0 = time.perf_counter()
     unreachable = unreachable_reason(world, task, key)
+    evaluation = edge_generator(key, "eval")
     if unreachable is None:
         result = learner.train(make_env, budget, edge_generator(key, "train"))
         policy, steps, curve, info = (result.policy, result.env_steps,
                                       [c.to_dict() for c in result.curve], dict(result.info))
-    else:
+        wall = time.perf_counter() - t0
+        ev, deterministic, eval_steps = evaluate_best_mode(policy, make_env, eval_episodes,
+                                                           generator=evaluation)
+    else:                                   # no mode can succeed: one evaluation is enough
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(draw_seed(edge_generator(key, "init")))
             policy = learner.build_policy(*dims)
         steps, curve, info = 0, [], {"unreachable": unreachable}
-    wall = time.perf_counter() - t0
-    if unreachable is None:
-        ev, deterministic, eval_steps = evaluate_best_mode(
-            policy, make_env, eval_episodes, generator=edge_generator(key, "eval"))
-    else:                                   # no mode can succeed: one evaluation is enough
-        ev = evaluate(policy, make_env, eval_episodes, generator=edge_generator(key, "eval"))
+        wall = time.perf_counter() - t0
+        ev = evaluate(policy, make_env, eval_episodes, generator=evaluation)
         deterministic, eval_steps = True, ev.env_steps
     return EdgeOutcome(key, policy, ev, steps, wall, curve, eval_steps, info=info,
                        deterministic=deterministic, dims=dims)

@@ -73,7 +73,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Protocol, Self
@@ -357,10 +357,8 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
             raise InjectedFault(f"injected fault ({FAULT_ENV}) in attempt {task.attempt}")
         scenario = task.scenario.load(seed=task.seed)
         if task.search_workers > 1:
-            import dataclasses
-
-            scenario = dataclasses.replace(scenario, search=dataclasses.replace(
-                scenario.search, workers=task.search_workers))
+            scenario = replace(scenario, search=replace(scenario.search,
+                                                        workers=task.search_workers))
         resume = (run_dir / "run.json").exists()
         run_dir.mkdir(parents=True, exist_ok=True)
         log_file = run_dir / "log.txt"

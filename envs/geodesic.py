@@ -61,6 +61,7 @@ class GeodesicField:
         sources = open_ & self._near(target)
         self.distance = torch.from_numpy(self._dijkstra(open_, sources).astype(np.float32))
         self.open_cells = int(open_.sum())
+        self._reachable = self._dilate(torch.isfinite(self.distance))
         finite = self.distance[torch.isfinite(self.distance)]
         self.max_distance = float(finite.max()) if finite.numel() else 0.0
         """the longest finite distance (the reward's scale must cover it)"""
@@ -108,14 +109,15 @@ class GeodesicField:
         dist[open_] = found
         return dist
 
-    def __call__(self, state: torch.Tensor) -> torch.Tensor:
-        """Geodesic distance ``[...]`` of states ``[..., 2]`` (cell of the state; clamped into
-        the grid; ``inf`` where the target cannot be reached)."""
+    def _cells(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Grid indices ``(i, j)`` of the cells holding states ``[..., 2]`` (clamped into it)."""
         ij = torch.floor((state.double() - torch.from_numpy(self.origin)) / self.cell).long()
-        i = ij[..., 0].clamp(0, self.shape[0] - 1)
-        j = ij[..., 1].clamp(0, self.shape[1] - 1)
-        return self.distance[i, j]
+        return (ij[..., 0].clamp(0, self.shape[0] - 1), ij[..., 1].clamp(0, self.shape[1] - 1))
 
+    def __call__(self, state: torch.Tensor) -> torch.Tensor:
+        """Geodesic distance ``[...]`` of states ``[..., 2]`` (that of the state's cell; ``inf``
+        where the target cannot be reached)."""
+        return self.distance[self._cells(state)]
 
     def reaches(self, state: torch.Tensor) -> torch.Tensor:
         """``[...]`` bool: whether the target can be reached from each state ``[..., 2]``.
@@ -124,14 +126,13 @@ class GeodesicField:
         space and more, and a state counts if any cell of its 3x3 neighbourhood has a finite
         distance, so a state on a cell boundary is not judged by the closed cell next to it.
         """
-        ij = torch.floor((state.double() - torch.from_numpy(self.origin)) / self.cell).long()
-        found = torch.zeros(state.shape[:-1], dtype=torch.bool)
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                i = (ij[..., 0] + di).clamp(0, self.shape[0] - 1)
-                j = (ij[..., 1] + dj).clamp(0, self.shape[1] - 1)
-                found |= torch.isfinite(self.distance[i, j])
-        return found
+        return self._reachable[self._cells(state)]
+
+    @staticmethod
+    def _dilate(finite: torch.Tensor) -> torch.Tensor:
+        """Cells with a finite-distance cell in their 3x3 neighbourhood."""
+        grid = finite.float()[None, None]
+        return torch.nn.functional.max_pool2d(grid, 3, stride=1, padding=1)[0, 0].bool()
 
 
 _CACHE: OrderedDict[tuple, GeodesicField] = OrderedDict()
