@@ -28,7 +28,8 @@ import torch
 
 from autospec.io import atomic_torch_save, atomic_write_json, read_json
 from autospec.scenario import Scenario
-from autospec.trainers.monolithic import evaluate_monolithic, make_task_env, train_monolithic
+from autospec.trainers.monolithic import (evaluate_monolithic, make_task_env, monolithic_config,
+                                         train_monolithic)
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import env_dims
 
@@ -110,7 +111,7 @@ def run_monolithic(scenario: Scenario, *, seed: int = 0, out_dir: str | Path = "
     probe = make_task_env(make_base_env(1), graph, horizon)
     obs_dim, action_dim = env_dims(probe)
     probe.close()
-    learner = PPOLearner(scenario.train)
+    learner = PPOLearner(monolithic_config(scenario.train))
 
     if resume and (out / "policy.pt").exists() and (out / "training.json").exists():
         training = read_json(out / "training.json")

@@ -14,7 +14,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 
-from autospec.envs.edge_task import target_anchor, target_features
+from autospec.envs.edge_task import TargetFeatures
+from autospec.envs.geodesic import GeodesicField
 from autospec.specs import Region
 
 __all__ = ["Stage", "ComposedPolicy"]
@@ -22,16 +23,17 @@ __all__ = ["Stage", "ComposedPolicy"]
 
 @dataclass(frozen=True, eq=False)
 class Stage:
-    """One edge of the path: its policy and the target region that ends it."""
+    """One edge of the path: its policy, the target region that ends it and the task features
+    its policy observes (the edge env's, :class:`TargetFeatures`)."""
 
     policy: TensorDictModule
     target: Region
-    anchor: torch.Tensor
-    """the point the edge env's task features point at (:func:`target_anchor`)"""
+    features: TargetFeatures
 
     @staticmethod
-    def of(policy: TensorDictModule, target: Region, state_dim: int) -> "Stage":
-        return Stage(policy, target, target_anchor(target, state_dim))
+    def of(policy: TensorDictModule, target: Region, state_dim: int,
+           field: GeodesicField | None = None) -> "Stage":
+        return Stage(policy, target, TargetFeatures.of(target, state_dim, field))
 
 
 class ComposedPolicy(TensorDictModuleBase):
@@ -73,7 +75,7 @@ class ComposedPolicy(TensorDictModuleBase):
             rows = stage == j
             if not rows.any():
                 continue
-            feats = target_features(state[rows], s.anchor).to(obs.dtype)
+            feats = s.features(state[rows]).to(obs.dtype)
             sub = TensorDict({"observation": torch.cat((obs[rows], feats), dim=-1)},
                              batch_size=[int(rows.sum())])
             action[rows] = s.policy(sub)["action"].to(action.dtype)
@@ -120,13 +122,17 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
     """
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from autospec.envs.edge_task import edge_geodesic
     from autospec.specs.semantics import graph_satisfies, spec_satisfies
     from autospec.trainers.evaluate import wilson_interval
     from autospec.trainers.protocol import draw_seed
 
-    stages = [Stage.of(policies[(u, v)], graph.target_region((u, v)), world.state_dim)
-              for u, v in zip(path, path[1:])]
     env = world.make_base_env(n)
+    stages = []
+    for u, v in zip(path, path[1:]):
+        target = graph.target_region((u, v))
+        field = edge_geodesic(env, target, graph.edge(u, v).safety, world.edge_reward)
+        stages.append(Stage.of(policies[(u, v)], target, world.state_dim, field))
     env.set_start_sampler(world.initial)
     env.set_seed(draw_seed(generator))
     policy = ComposedPolicy(stages, int(env.action_spec.shape[-1]))

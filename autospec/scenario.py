@@ -32,7 +32,7 @@
     [reward]                              # autospec.envs.edge_task.EdgeReward of every edge:
                                           #   scale, success_bonus, violation_penalty,
                                           #   shaping = "distance" | "progress" | "geodesic",
-                                          #   geodesic_cell
+                                          #   geodesic_cell, geodesic_clearance
 
 Every error names the file, the key and the problem (``SpecError``).
 """

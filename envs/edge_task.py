@@ -6,8 +6,10 @@ the edge's start sampler on the base env (the states where the source vertex was
 Keys of each step's ``"next"``:
 
 * ``"state"`` — unchanged, the physical state regions talk about;
-* ``"observation"`` — ``cat(base observation, target_features(state, anchor))``; in 2-D that is
-  the paper's ``(x, y, angle, distance)``;
+* ``"observation"`` — ``cat(base observation, TargetFeatures(state))``; in 2-D that is the
+  paper's ``(x, y, angle, distance)`` to the target's anchor point — with "geodesic" shaping,
+  the angle of the first stretch of the shortest path and its length instead (the policy sees
+  the way its reward measures);
 * ``"reward"`` — DiRL-style shaped reward (below);
 * ``"success"`` / ``"violated"`` — bool ``[N, 1]``: the target was reached while safe / the safety
   region was left;
@@ -54,6 +56,8 @@ from .samplers import StartSampler
 
 __all__ = [
     "EdgeReward",
+    "TargetFeatures",
+    "edge_geodesic",
     "EdgeTaskTransform",
     "make_edge_env",
     "num_target_features",
@@ -98,6 +102,36 @@ def target_features(state: torch.Tensor, target_anchor: torch.Tensor) -> torch.T
     return torch.cat((direction, dist), dim=-1)
 
 
+@dataclass(frozen=True, eq=False)
+class TargetFeatures:
+    """The task features of one edge, ``state [..., D] -> [..., num_target_features(D)]``.
+
+    Without a field: :func:`target_features` of the target's anchor. With a geodesic field
+    (2-D): ``(angle, distance)`` of the shortest path through free and safe space — the angle
+    of its first stretch (:meth:`GeodesicField.direction`) and its length — falling back to the
+    anchor's where the field has no path to follow (inside the target, cut off from it). The
+    edge env and the composed policy build the same one (:func:`edge_geodesic`), so an edge
+    policy sees the same observation in both.
+    """
+
+    anchor: torch.Tensor
+    field: GeodesicField | None = None
+
+    @staticmethod
+    def of(target: Region, state_dim: int, field: GeodesicField | None = None) -> "TargetFeatures":
+        return TargetFeatures(target_anchor(target, state_dim), field)
+
+    def __call__(self, state: torch.Tensor) -> torch.Tensor:
+        straight = target_features(state, self.anchor)
+        if self.field is None:
+            return straight
+        direction = self.field.direction(state).to(straight.dtype)
+        distance = self.field(state).to(straight.dtype)
+        angle = torch.atan2(direction[..., 1], direction[..., 0])
+        ok = torch.isfinite(angle) & torch.isfinite(distance)
+        return torch.where(ok[..., None], torch.stack((angle, distance), dim=-1), straight)
+
+
 def target_anchor(target: Region, state_dim: int) -> torch.Tensor:
     """The point the task features point at: the centre of ``target``'s bounding box, ``[D]``.
 
@@ -137,6 +171,10 @@ class EdgeReward:
     geodesic_cell: float = 0.25
     """Grid cell side of the "geodesic" distance, in state units (resolves passages about
     two cells wide)."""
+    geodesic_clearance: float = 0.5
+    """Steps closer than this to a wall or the safe set's edge count up to 4x their length in
+    the "geodesic" distance (`GeodesicField`'s ``clearance``): paths keep off corners and
+    slivers."""
 
     def __post_init__(self) -> None:
         if self.shaping not in SHAPINGS:
@@ -145,6 +183,9 @@ class EdgeReward:
         if not (math.isfinite(self.geodesic_cell) and self.geodesic_cell > 0):
             raise ValueError(f"EdgeReward.geodesic_cell must be a positive finite number, got "
                              f"{self.geodesic_cell}")
+        if not (math.isfinite(self.geodesic_clearance) and self.geodesic_clearance >= 0):
+            raise ValueError(f"EdgeReward.geodesic_clearance must be a finite number >= 0, got "
+                             f"{self.geodesic_clearance}")
         if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
         for what in ("success_bonus", "violation_penalty"):
@@ -196,12 +237,15 @@ class EdgeTaskTransform(Transform):
             raise ValueError("EdgeTaskTransform: a geodesic field goes with shaping='geodesic' "
                              "and only with it")
         self.geodesic = geodesic
-        self.anchor = target_anchor(target, state_dim)
+        self.features = TargetFeatures.of(target, state_dim, geodesic)
         self.num_features = num_target_features(state_dim)
+        self.distance_bound = max(self.scale, geodesic.max_distance if geodesic else 0.0)
+        """a bound of the distance feature, for the observation spec (features past it are
+        not clipped: straight distances stay within the world's diameter)"""
 
     def _observe(self, td: TensorDictBase) -> None:
         obs = td.get("observation")
-        feats = target_features(td.get("state"), self.anchor).to(obs.dtype)
+        feats = self.features(td.get("state")).to(obs.dtype)
         td.set("observation", torch.cat((obs, feats), dim=-1))
 
     def _reset(self, tensordict: TensorDictBase,
@@ -247,13 +291,29 @@ class EdgeTaskTransform(Transform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         obs = observation_spec["observation"]
         shape = (*obs.shape[:-1], obs.shape[-1] + self.num_features)
-        observation_spec["observation"] = Unbounded(shape=shape, dtype=obs.dtype,
-                                                    device=obs.device)
+        observation_spec["observation"] = self._observation_spec(obs, shape)
         flag_shape = (*observation_spec.shape, 1)
         for key in ("success", "violated"):
             observation_spec[key] = Categorical(2, shape=flag_shape, dtype=torch.bool,
                                                 device=obs.device)
         return observation_spec
+
+    def _observation_spec(self, obs, shape: tuple[int, ...]):
+        """``Bounded`` when the base observation is (the features' bounds appended: angle in
+        ``[-pi, pi]`` or a unit direction, distance in ``[0, scale]``), else ``Unbounded``.
+        Learners may normalise by it (``PPOConfig.normalize_observations``)."""
+        low = getattr(getattr(obs, "space", None), "low", None)
+        if not isinstance(obs, Bounded) or not (torch.isfinite(low).all() and
+                                                torch.isfinite(obs.space.high).all()):
+            return Unbounded(shape=shape, dtype=obs.dtype, device=obs.device)
+        d = self.state_dim
+        f_lo = [-math.pi, 0.0] if d == 2 else [-1.0] * d + [0.0]
+        f_hi = [math.pi, self.distance_bound] if d == 2 else [1.0] * d + [self.distance_bound]
+        lead = obs.shape[:-1]
+        lo = torch.cat((obs.space.low, torch.tensor(f_lo, dtype=obs.dtype).expand(*lead, -1)), -1)
+        hi = torch.cat((obs.space.high, torch.tensor(f_hi, dtype=obs.dtype).expand(*lead, -1)),
+                       -1)
+        return Bounded(low=lo, high=hi, shape=shape, dtype=obs.dtype, device=obs.device)
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
         reward = reward_spec["reward"]
@@ -298,9 +358,8 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
                              f"n=2, expected (2, {state_dim})")
         base_env.set_start_sampler(start_sampler)
     scale = reward.scale or _state_box_diameter(base_env) or DEFAULT_SCALE
-    field = None
-    if reward.shaping == "geodesic":
-        field = _geodesic(base_env, target, safety, reward.geodesic_cell)
+    field = edge_geodesic(base_env, target, safety, reward)
+    if field is not None:
         scale = reward.scale or max(scale, field.max_distance)
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
     task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
@@ -309,11 +368,16 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))
 
 
-def _geodesic(base_env: EnvBase, target: Region, safety: Region, cell: float) -> GeodesicField:
-    """The geodesic field of an edge on a base env whose ``layout`` lists its free boxes."""
+def edge_geodesic(base_env: EnvBase, target: Region, safety: Region,
+                  reward: EdgeReward) -> GeodesicField | None:
+    """The geodesic field of an edge under ``reward`` (None unless its shaping is "geodesic"),
+    on a base env whose ``layout`` lists its free boxes."""
+    if reward.shaping != "geodesic":
+        return None
     layout = getattr(base_env, "layout", None)
     if not hasattr(layout, "free_boxes"):
         raise ValueError(f"make_edge_env: shaping='geodesic' needs a rooms world (a base env "
                          f"with a layout of free boxes); {type(base_env).__name__} has none — "
                          f"use shaping='distance' or 'progress'")
-    return geodesic_field(layout.free_boxes(), target, safety, cell)
+    return geodesic_field(layout.free_boxes(), target, safety, reward.geodesic_cell,
+                          reward.geodesic_clearance)

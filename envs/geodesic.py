@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -28,7 +29,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from autospec.specs import Box, Region
 
-__all__ = ["GeodesicField", "geodesic_field"]
+__all__ = ["GeodesicField", "geodesic_field", "greedy_descent", "Descent"]
 
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))   # half of the 8-neighbourhood (undirected)
 
@@ -40,12 +41,23 @@ class GeodesicField:
     :param target: the region to reach.
     :param safety: the region paths must stay in.
     :param cell: grid cell side, in state units (smaller: narrower passages resolved, slower).
+    :param clearance: cells closer than this to a closed cell (a wall, the edge of the safe
+        region) are *tight*: a step into or out of one costs ``1 + tight_cost`` times its
+        length (half that for one tight end). Paths then keep off walls and corners where they
+        can — a policy that follows them with real steps does not catch a door's corner — and
+        passages narrower than twice the clearance (a sliver between lava and a wall) cost
+        more than their length. 0 measures plain length. Connectivity never changes.
+    :param tight_cost: the extra cost factor of tight steps.
     :raises ValueError: for a non-2-D world, an empty free space or a bad cell size.
     """
 
-    def __init__(self, free: Sequence[Box], target: Region, safety: Region, cell: float) -> None:
+    def __init__(self, free: Sequence[Box], target: Region, safety: Region, cell: float, *,
+                 clearance: float = 0.0, tight_cost: float = 3.0) -> None:
         if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
             raise ValueError(f"GeodesicField: cell must be a positive number, got {cell!r}")
+        for name, v in (("clearance", clearance), ("tight_cost", tight_cost)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"GeodesicField: {name} must be a number >= 0, got {v!r}")
         if not free:
             raise ValueError("GeodesicField: free space has no boxes")
         los = np.array([np.asarray(b.lo, dtype=np.float64) for b in free])
@@ -59,12 +71,49 @@ class GeodesicField:
         self.shape = (int(shape[0]), int(shape[1]))
         open_ = self._overlaps(los, his) & self._near(safety)
         sources = open_ & self._near(target)
-        self.distance = torch.from_numpy(self._dijkstra(open_, sources).astype(np.float32))
+        tight = open_ & ~self._erode(open_, math.ceil(clearance / self.cell - 1e-9))
+        self.distance = torch.from_numpy(
+            self._dijkstra(open_, sources, tight, tight_cost).astype(np.float32))
         self.open_cells = int(open_.sum())
         self._reachable = self._dilate(torch.isfinite(self.distance))
+        self._direction = self._descent_directions()
         finite = self.distance[torch.isfinite(self.distance)]
         self.max_distance = float(finite.max()) if finite.numel() else 0.0
         """the longest finite distance (the reward's scale must cover it)"""
+
+    def _descent_directions(self, lookahead: int = 4) -> torch.Tensor:
+        """``[H, W, 2]``: unit vector from each cell's centre to the cell ``lookahead`` steps
+        along its shortest path (each step: the 8-neighbour minimising its distance plus the
+        step's length, i.e. the cell's predecessor in the Dijkstra tree); ``nan`` in target
+        cells, in cells that cannot reach it and where the path does not move."""
+        h, w = self.shape
+        dist = self.distance.double()
+        pad = torch.nn.functional.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
+        best = torch.full_like(dist, math.inf)
+        nxt = torch.arange(h * w).reshape(h, w)
+        ii, jj = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+        for di, dj in sorted(((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b),
+                             key=lambda o: abs(o[0]) + abs(o[1])):   # straight steps win ties
+                d = pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] + self.cell * math.hypot(di, dj)
+                better = d < best
+                best = torch.where(better, d, best)
+                nxt = torch.where(better, (ii + di) * w + (jj + dj), nxt)
+        stay = (dist == 0) | ~torch.isfinite(dist)     # sources and cut-off cells end paths
+        nxt = torch.where(stay, torch.arange(h * w).reshape(h, w), nxt)
+        flat = nxt.reshape(-1)
+        end = torch.arange(h * w)
+        for _ in range(lookahead):
+            end = flat[end]
+        start_ij = torch.stack((ii.reshape(-1), jj.reshape(-1)), dim=-1).float()
+        end_ij = torch.stack((end // w, end % w), dim=-1).float()
+        vec = (end_ij - start_ij).reshape(h, w, 2)
+        norm = vec.norm(dim=-1, keepdim=True)
+        return torch.where(norm > 0, vec / norm.clamp_min(1e-12), torch.full_like(vec, math.nan))
+
+    def direction(self, state: torch.Tensor) -> torch.Tensor:
+        """``[..., 2]`` unit direction of the shortest path from states ``[..., 2]`` (``nan``
+        where there is none to follow: inside the target or cut off from it)."""
+        return self._direction[self._cells(state)]
 
     def _centres(self) -> np.ndarray:
         i, j = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
@@ -86,7 +135,19 @@ class GeodesicField:
             out[a[0]:b[0], a[1]:b[1]] = True
         return out
 
-    def _dijkstra(self, open_: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _erode(open_: np.ndarray, r: int) -> np.ndarray:
+        """Cells whose whole ``(2r + 1)^2`` neighbourhood is open (outside the grid: closed)."""
+        if r <= 0:
+            return open_.copy()
+        closed = torch.from_numpy(~open_).float()[None, None]
+        near = torch.nn.functional.max_pool2d(closed, 2 * r + 1, stride=1, padding=r)[0, 0]
+        border = np.zeros_like(open_)
+        border[:r], border[-r:], border[:, :r], border[:, -r:] = True, True, True, True
+        return open_ & ~(near.numpy() > 0) & ~border
+
+    def _dijkstra(self, open_: np.ndarray, sources: np.ndarray, tight: np.ndarray,
+                  tight_cost: float) -> np.ndarray:
         dist = np.full(self.shape, np.inf)
         if not sources.any():
             return dist
@@ -99,9 +160,12 @@ class GeodesicField:
             a = index[0:h - di, max(0, -dj):w - max(0, dj)]
             b = index[di:h, max(0, dj):w - max(0, -dj)]
             both = (a >= 0) & (b >= 0)
+            ta = tight[0:h - di, max(0, -dj):w - max(0, dj)][both]
+            tb = tight[di:h, max(0, dj):w - max(0, -dj)][both]
             rows.append(a[both])
             cols.append(b[both])
-            weights.append(np.full(int(both.sum()), self.cell * math.hypot(di, dj)))
+            factor = 1.0 + tight_cost * (ta.astype(np.float64) + tb.astype(np.float64)) / 2
+            weights.append(self.cell * math.hypot(di, dj) * factor)
         n = int(open_.sum())
         graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(n, n)).tocsr()
@@ -140,15 +204,68 @@ _CACHE_SIZE = 32
 
 
 def geodesic_field(free: Sequence[Box], target: Region, safety: Region,
-                   cell: float) -> GeodesicField:
+                   cell: float, clearance: float = 0.0) -> GeodesicField:
     """A :class:`GeodesicField`, cached: every env copy of an edge (training, checks,
     evaluation) shares one computation."""
-    key = (tuple(free), target, safety, float(cell))
+    key = (tuple(free), target, safety, float(cell), float(clearance))
     field = _CACHE.get(key)
     if field is None:
-        field = _CACHE[key] = GeodesicField(free, target, safety, cell)
+        field = _CACHE[key] = GeodesicField(free, target, safety, cell, clearance=clearance)
         if len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
     else:
         _CACHE.move_to_end(key)
     return field
+
+
+@dataclass(frozen=True)
+class Descent:
+    """Outcome of :func:`greedy_descent`, per start state."""
+
+    reached: torch.Tensor
+    """``[n]`` bool: the target was reached (safely) within the horizon"""
+    steps: torch.Tensor
+    """``[n]`` long: the step that reached it (``-1`` where none did)"""
+    violated: torch.Tensor
+    """``[n]`` bool: a state outside the safety region was entered first"""
+
+    @property
+    def rate(self) -> float:
+        return float(self.reached.float().mean()) if self.reached.numel() else 0.0
+
+
+def greedy_descent(field: GeodesicField, target: Region, safety: Region,
+                   step: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                   starts: torch.Tensor, horizon: int, *, headings: int = 32) -> Descent:
+    """Follow the field downhill with the real dynamics: an oracle for "is this edge feasible?".
+
+    Every step tries ``headings`` full-speed actions ``(1, theta)`` (``theta`` evenly spaced in
+    ``[-1, 1)``, the rooms action convention) from every state in one batched ``step`` call and
+    keeps the one whose end point has the smallest geodesic distance (a target state counts as
+    ``-inf``). It needs no learning, so when it reaches the target from most starts within the
+    edge horizon and a learner does not, the edge is a learning failure, not an infeasible task.
+
+    :param step: batched dynamics ``(states [m, 2], actions [m, 2]) -> next states [m, 2]``.
+    :param starts: ``[n, 2]`` start states in free space.
+    """
+    n = starts.shape[0]
+    theta = torch.linspace(-1.0, 1.0, headings + 1)[:-1]
+    actions = torch.stack((torch.ones(headings), theta), dim=-1).repeat(n, 1)   # [n * H, 2]
+    state = starts.to(torch.float32).clone()
+    reached = torch.zeros(n, dtype=torch.bool)
+    violated = torch.zeros(n, dtype=torch.bool)
+    steps = torch.full((n,), -1, dtype=torch.long)
+    for t in range(horizon):
+        live = ~(reached | violated)
+        if not live.any():
+            break
+        cand = step(state.repeat_interleave(headings, dim=0), actions).reshape(n, headings, 2)
+        score = field(cand).double().masked_fill(target.robustness(cand) > 0, -math.inf)
+        nxt = cand[torch.arange(n), score.argmin(dim=1)]
+        state = torch.where(live[:, None], nxt, state)
+        bad = live & ~(safety.robustness(state) > 0)
+        good = live & ~bad & (target.robustness(state) > 0)
+        violated |= bad
+        reached |= good
+        steps[good] = t + 1
+    return Descent(reached, steps, violated)

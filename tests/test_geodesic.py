@@ -128,3 +128,70 @@ def test_unreachable_edges_are_named_only_in_worlds_with_a_map() -> None:
     assert unreachable_reason(blind, cut, "0" * 20) is None
     assert "no path through free and safe space" in unreachable_reason(mapped, cut, "0" * 20)
     assert unreachable_reason(mapped, open_, "0" * 20) is None
+
+
+def test_directions_follow_the_shortest_path_and_stop_where_it_ends() -> None:
+    field = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.25)
+    d = field.direction(torch.tensor([[4.0, 4.0], [14.0, 4.0], [24.0, 4.0], [9.0, 1.0]]))
+    assert torch.allclose(d[:2], torch.tensor([[1.0, 0.0], [1.0, 0.0]]))   # down the doors
+    assert torch.isnan(d[2:]).all()               # inside the target; in a wall (cut off)
+    # from R01 the way to R20 first heads for the door into R00 (y decreasing)
+    assert float(field.direction(torch.tensor([[4.0, 14.0]]))[0, 1]) < -0.5
+
+
+def test_clearance_prices_slivers_but_not_open_space() -> None:
+    # a 0.5-wide gap in a wall, and a 4-wide one further along: the narrow way is shorter
+    free = (Box((0.0, 0.0), (4.0, 20.0)), Box((4.0, 2.0), (6.0, 2.5)),
+            Box((4.0, 5.0), (6.0, 9.0)), Box((6.0, 0.0), (10.0, 20.0)))
+    target, s = Box((8.0, 0.0), (10.0, 3.0)), torch.tensor([[1.0, 2.25]])
+    plain = GeodesicField(free, target, EVERYTHING, 0.1)
+    careful = GeodesicField(free, target, EVERYTHING, 0.1, clearance=0.5)
+    assert float(plain(s)[0]) == pytest.approx(7.0, abs=0.3)              # through the sliver
+    assert float(careful(s)[0]) > float(plain(s)[0]) + 2.0                # priced out ...
+    assert float(careful.direction(s)[0, 1]) > 0.3                        # ... round it
+    assert torch.isfinite(careful(s)).all()                               # never cut off
+    # far from walls and gaps, clearance changes nothing
+    mid_plain = GeodesicField(OPEN, CORNER, EVERYTHING, 0.1)
+    mid = GeodesicField(OPEN, CORNER, EVERYTHING, 0.1, clearance=0.5)
+    p = torch.tensor([[5.0, 5.0]])
+    assert float(mid(p)[0]) == pytest.approx(float(mid_plain(p)[0]), abs=0.2)
+    with pytest.raises(ValueError, match="clearance"):
+        GeodesicField(OPEN, CORNER, EVERYTHING, 0.1, clearance=-1.0)
+
+
+def test_greedy_descent_reaches_through_doors_and_not_into_sealed_rooms() -> None:
+    from autospec.envs.geodesic import greedy_descent
+    from autospec.envs.rooms import layout_tensors, rooms_step
+    tables = layout_tensors(NINE_ROOMS)
+    step = lambda s, a: rooms_step(s, a, tables)                          # noqa: E731
+    starts = R00.sample(64, torch.Generator().manual_seed(0))
+    field = geodesic_field(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.25, 0.5)
+    ok = greedy_descent(field, R20, EVERYTHING, step, starts, 30)
+    assert ok.rate == 1.0 and int(ok.steps.max()) <= 25 and not ok.violated.any()
+    short = greedy_descent(field, R20, EVERYTHING, step, starts, 5)       # 19 units away
+    assert short.rate == 0.0 and (short.steps == -1).all()
+    sealed = EVERYTHING - Box((18.0, 0.0), (20.0, 8.0)) - Box((20.0, 8.0), (28.0, 10.0))
+    cut = geodesic_field(NINE_ROOMS.free_boxes(), R20, sealed, 0.25, 0.5)
+    assert greedy_descent(cut, R20, sealed, step, starts, 60).rate == 0.0
+
+
+def test_geodesic_features_are_the_edge_envs_and_the_composed_policys() -> None:
+    from autospec.composed import Stage
+    from autospec.envs.edge_task import TargetFeatures, target_features
+    env = make_edge_env(RoomsEnv(NINE_ROOMS, 1, seed=0), R20, EVERYTHING,
+                        FixedSampler(torch.tensor([4.0, 14.0])), horizon=5,
+                        reward=EdgeReward(shaping="geodesic"))
+    (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
+    obs = env.reset()["observation"][0]
+    s = torch.tensor([[4.0, 14.0]])
+    stage = Stage.of(None, R20, 2, transform.geodesic)
+    assert torch.allclose(obs[2:], stage.features(s)[0])
+    assert torch.allclose(obs[2:], transform.features(s)[0])
+    # the angle is the path's (towards the door into R00), not the straight line's
+    straight = target_features(s, transform.features.anchor)[0]
+    assert float(obs[2]) < float(straight[0]) - 0.3
+    assert float(obs[3]) == pytest.approx(float(transform.geodesic(s)[0]), abs=1e-5)
+    # inside the target there is no path to follow: the straight features
+    inside = torch.tensor([[24.0, 4.5]])
+    assert torch.allclose(TargetFeatures(transform.features.anchor, transform.geodesic)(inside),
+                          target_features(inside, transform.features.anchor))

@@ -277,6 +277,38 @@ def test_ppo_learns_a_nine_rooms_edge() -> None:
     assert bool(start.contains(after.start_states).all())
 
 
+_LOC = "module.0.module.0.loc"     # ProbabilisticActor -> TensorDictModule -> Sequential[0]
+
+
+def test_normalized_observations_use_the_env_bounds_learn_and_round_trip(tmp_path) -> None:
+    from autospec.trainers.ppo import ObservationScaler, observation_bounds
+    make_env, _, target = nine_rooms_edge_factory((0, 1), horizon=20)
+    low, high = observation_bounds(make_env(1))
+    assert torch.equal(low[0], torch.tensor([0.0, 0.0, -math.pi, 0.0]))
+    assert high[0, :2].tolist() == [28.0, 28.0] and high[0, 3] >= math.hypot(28.0, 28.0) - 1e-4
+    scaler = ObservationScaler(4, (low, high))
+    assert torch.allclose(scaler(torch.stack((low[0], high[0]))),
+                          torch.tensor([[-1.0] * 4, [1.0] * 4]))
+    learner = PPOLearner(PPOConfig.preset("fast", normalize_observations=True))
+    result = learner.train(make_env, 80_000, torch.Generator().manual_seed(0))
+    after = evaluate(result.policy, make_env, 300)
+    assert after.p >= 0.8, after.p
+    assert bool(target.contains(after.arrival_states).all())
+    # the bounds travel with the weights: a policy rebuilt from them acts the same
+    path = tmp_path / "edge.pt"
+    save_policy(result.policy, path)
+    fresh = learner.build_policy(4, 2)                     # placeholder bounds ...
+    assert not torch.equal(dict(fresh.named_buffers())[_LOC], dict(
+        result.policy.named_buffers())[_LOC])
+    loaded = load_policy(learner, 4, 2, path)              # ... replaced by the saved ones
+    assert torch.equal(dict(loaded.named_buffers())[_LOC], (low[0] + high[0]) / 2)
+    again = evaluate(loaded, make_env, 300)
+    assert again.p == after.p and torch.equal(again.arrival_states, after.arrival_states)
+    # an env without finite observation bounds gets a clear error, not silent raw inputs
+    with pytest.raises(ConfigError, match="normalize_observations"):
+        learner.train(toy_edge_factory(), 2048, torch.Generator().manual_seed(0))
+
+
 def test_on_batch_hook_sees_every_batch_and_its_time_is_not_counted() -> None:
     import time
     seen: list[tuple[int, int]] = []

@@ -173,6 +173,11 @@ class PPOConfig(_ConfigBase):
     """multiply rewards by this before GAE (keeps value targets O(1) with dense distances)"""
     hidden_sizes: tuple[int, ...] = (64, 64)
     """hidden layer widths of the actor and the critic MLPs"""
+    normalize_observations: bool = False
+    """map each observation coordinate from the edge env's bounds (its ``Bounded``
+    ``"observation"`` spec) to ``[-1, 1]`` before the networks (a fixed affine layer saved
+    with the weights). Raw positions of a 100 x 100 maze saturate tanh units; 9-rooms
+    coordinates are small enough without it"""
     activation: str = "tanh"
     """hidden activation: tanh | relu | elu"""
     action_bound: float = 1.0

@@ -85,6 +85,7 @@ from .ppo import PPOLearner
 from .protocol import TrainResult, draw_seed
 
 __all__ = ["GraphMonitor", "MonitorReward", "SpecMonitor", "default_reward", "make_task_env",
+           "monolithic_config",
            "train_monolithic",
            "MonolithicEval", "evaluate_monolithic", "MONITOR_KEY"]
 
@@ -530,6 +531,14 @@ def make_task_env(base_env: EnvBase, graph: AbstractGraph, horizon: int,
 
 
 # ---------------------------------------------------------------------------------- train
+def monolithic_config(config: PPOConfig) -> PPOConfig:
+    """The PPO settings the monolithic agent trains with: ``config`` without the edge
+    heuristics ``restart_after``/``give_up_after`` (whole-task successes come long after a
+    dense progress reward starts paying: they would throw the progress away) and without
+    ``normalize_observations`` (the task env's monitor features are unbounded)."""
+    return config.replace(restart_after=0, give_up_after=0, normalize_observations=False)
+
+
 def train_monolithic(make_base_env: MakeBaseEnv, graph: AbstractGraph, horizon: int,
                      config: PPOConfig, budget: int, generator: torch.Generator,
                      reward: MonitorReward | None = None) -> TrainResult:
@@ -538,8 +547,8 @@ def train_monolithic(make_base_env: MakeBaseEnv, graph: AbstractGraph, horizon: 
     :param make_base_env: ``n -> base env`` with ``n`` copies and the task's start distribution.
     :param graph: the task's abstract graph.
     :param horizon: steps per episode.
-    :param config: PPO settings (:class:`~autospec.trainers.config.PPOConfig`); its
-        ``restart_after`` and ``give_up_after`` are switched off (they are edge heuristics).
+    :param config: PPO settings (:class:`~autospec.trainers.config.PPOConfig`), as
+        :func:`monolithic_config` adapts them.
     :param budget: env frames (rounded up to whole PPO batches by the learner).
     :param generator: the only source of randomness.
     :param reward: reward weights (default: :func:`default_reward`).
@@ -548,9 +557,7 @@ def train_monolithic(make_base_env: MakeBaseEnv, graph: AbstractGraph, horizon: 
         probe = make_base_env(1)
         reward = default_reward(probe, horizon)
         probe.close()
-    # restarts and giving up key on whole-task successes here, which a dense progress reward
-    # can approach long before the first one: they would throw the progress away
-    learner = PPOLearner(config.replace(restart_after=0, give_up_after=0))
+    learner = PPOLearner(monolithic_config(config))
     result = learner.train(lambda n: make_task_env(make_base_env(n), graph, horizon, reward),
                            budget, generator)
     result.info["monolithic"] = {"horizon": horizon, "vertices": len(graph.vertices),

@@ -23,40 +23,78 @@ from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from .config import PPOConfig
+from .config import ConfigError, PPOConfig
 from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
                        torch_threads)
 
-__all__ = ["PPOLearner", "make_actor", "make_value", "SuccessTracker", "Clock", "ACTIVATIONS"]
+__all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds", "SuccessTracker", "Clock", "ACTIVATIONS"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
 
+class ObservationScaler(nn.Module):
+    """``(x - loc) / half_width``: a fixed affine map of observations onto ``[-1, 1]`` (buffers,
+    so it is saved and loaded with the weights)."""
+
+    def __init__(self, obs_dim: int, bounds: tuple[torch.Tensor, torch.Tensor] | None = None):
+        super().__init__()
+        lo, hi = bounds if bounds is not None else (-torch.ones(obs_dim), torch.ones(obs_dim))
+        lo, hi = lo.reshape(-1, obs_dim)[0].float(), hi.reshape(-1, obs_dim)[0].float()
+        self.register_buffer("loc", (lo + hi) / 2)
+        self.register_buffer("half_width", ((hi - lo) / 2).clamp_min(1e-6))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.loc.to(x.dtype)) / self.half_width.to(x.dtype)
+
+
+def observation_bounds(env: EnvBase) -> tuple[torch.Tensor, torch.Tensor]:
+    """The finite ``(low, high)`` of an edge env's ``"observation"`` spec.
+
+    :raises ConfigError: when the spec is not ``Bounded`` with finite bounds (then
+        ``normalize_observations`` has nothing to normalise by).
+    """
+    spec = env.observation_spec["observation"]
+    low, high = getattr(getattr(spec, "space", None), "low", None), \
+        getattr(getattr(spec, "space", None), "high", None)
+    if not isinstance(spec, Bounded) or not (torch.isfinite(low).all() and
+                                             torch.isfinite(high).all()):
+        raise ConfigError(f"normalize_observations: the env's observation spec is "
+                          f"{type(spec).__name__}, not Bounded with finite bounds; turn the "
+                          f"option off for this env")
+    return low, high
+
+
 def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64, 64),
-               activation: str = "tanh", bound: float = 1.0) -> ProbabilisticActor:
+               activation: str = "tanh", bound: float = 1.0, *, normalize: bool = False,
+               obs_bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+               ) -> ProbabilisticActor:
     """A TanhNormal policy on ``[-bound, bound]^action_dim`` reading ``"observation"``.
 
     Writes ``"loc"``, ``"scale"``, ``"action"`` and ``"action_log_prob"``. Samples under
     ExplorationType.RANDOM, returns ``bound * tanh(loc)`` under DETERMINISTIC. The last layer
     starts near zero (mean action ~0, scale ~1), as in CleanRL. With ``bound > 1`` the env's
     clamp to ``[-1, 1]`` (every env here clamps) makes the faces of the action box reachable
-    at a finite ``loc`` (see ``PPOConfig.action_bound``).
+    at a finite ``loc`` (see ``PPOConfig.action_bound``). ``normalize`` puts an
+    :class:`ObservationScaler` of ``obs_bounds`` first (placeholder bounds when None: for
+    loading saved weights, which carry the real ones).
     """
     net = MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=list(hidden_sizes),
               activation_class=ACTIVATIONS[activation])
     with torch.no_grad():
         net[-1].weight.mul_(0.01)
         net[-1].bias.zero_()
-    module = TensorDictModule(nn.Sequential(net, NormalParamExtractor()),
+    layers = [ObservationScaler(obs_dim, obs_bounds)] if normalize else []
+    module = TensorDictModule(nn.Sequential(*layers, net, NormalParamExtractor()),
                               in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
                               distribution_class=TanhNormal,
@@ -65,10 +103,14 @@ def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64,
 
 
 def make_value(obs_dim: int, hidden_sizes: Sequence[int] = (64, 64),
-               activation: str = "tanh") -> ValueOperator:
-    """A state-value network ``"observation"`` -> ``"state_value"``."""
+               activation: str = "tanh", *, normalize: bool = False,
+               obs_bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> ValueOperator:
+    """A state-value network ``"observation"`` -> ``"state_value"`` (``normalize``: as in
+    :func:`make_actor`)."""
     net = MLP(in_features=obs_dim, out_features=1, num_cells=list(hidden_sizes),
               activation_class=ACTIVATIONS[activation])
+    if normalize:
+        net = nn.Sequential(ObservationScaler(obs_dim, obs_bounds), net)
     return ValueOperator(net, in_keys=["observation"])
 
 
@@ -136,10 +178,20 @@ class PPOLearner:
         self.config = config or PPOConfig.preset("fast")
         self.on_batch = on_batch
 
-    def build_policy(self, obs_dim: int, action_dim: int) -> ProbabilisticActor:
+    def build_policy(self, obs_dim: int, action_dim: int,
+                     obs_bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+                     ) -> ProbabilisticActor:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
-        return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation,
-                          self.config.action_bound)
+        cfg = self.config
+        return make_actor(obs_dim, action_dim, cfg.hidden_sizes, cfg.activation,
+                          cfg.action_bound, normalize=cfg.normalize_observations,
+                          obs_bounds=obs_bounds)
+
+    def _critic(self, obs_dim: int,
+                obs_bounds: tuple[torch.Tensor, torch.Tensor] | None) -> ValueOperator:
+        cfg = self.config
+        return make_value(obs_dim, cfg.hidden_sizes, cfg.activation,
+                          normalize=cfg.normalize_observations, obs_bounds=obs_bounds)
 
     def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
         """Run PPO on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
@@ -159,8 +211,9 @@ class PPOLearner:
         starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
         counts = VisitCounts(cfg.explore_cell, cfg.explore_bonus) if cfg.explore_bonus else None
         obs_dim, action_dim = env_dims(env)
-        actor = self.build_policy(obs_dim, action_dim)
-        critic = make_value(obs_dim, cfg.hidden_sizes, cfg.activation)
+        bounds = observation_bounds(env) if cfg.normalize_observations else None
+        actor = self.build_policy(obs_dim, action_dim, bounds)
+        critic = self._critic(obs_dim, bounds)
         gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
         loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon,
                               entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff,
@@ -190,9 +243,8 @@ class PPOLearner:
                 break
             elif cfg.restart_after and env_steps - last_success >= cfg.restart_after:
                 # stuck in a local optimum that never succeeds: fresh weights, same env
-                actor.load_state_dict(self.build_policy(obs_dim, action_dim).state_dict())
-                critic.load_state_dict(
-                    make_value(obs_dim, cfg.hidden_sizes, cfg.activation).state_dict())
+                actor.load_state_dict(self.build_policy(obs_dim, action_dim, bounds).state_dict())
+                critic.load_state_dict(self._critic(obs_dim, bounds).state_dict())
                 optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
                 restarts, last_success = restarts + 1, env_steps
             _report(curve[-1], actor, self.on_batch, bar, clock)

@@ -1,0 +1,122 @@
+"""Is an edge infeasible, or does the learner fail it? Greedy geodesic descent vs PPO, per edge.
+
+    python -m benchmarks.bench_edge_feasibility SCENARIO [--seed N] [--train] [--starts 500]
+
+For every edge of a rooms scenario's ORIGINAL graph, start states are drawn from the source
+vertex's region (the world's start distribution for the graph source) and
+
+* ``oracle``: :func:`~autospec.envs.geodesic.greedy_descent` follows the edge's geodesic field
+  (free and safe space) with the real dynamics for the edge horizon, full speed, no noise —
+  the share of starts it brings to the target, and the median steps;
+* ``--train``: the scenario's learner trains on the same edge task (its ``[train]`` preset and
+  ``[reward]``, budget ``[search].edge_budget``) and is evaluated as the search does; reported
+  with how far its evaluation episodes got along the geodesic (start minus arrival distance).
+
+An edge the oracle completes and the learner does not is a learning failure, not a bad task.
+Prints a table and saves ``benchmarks/results/edge_feasibility_<scenario>[_seed<N>].json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from autospec.edges import EdgeTask
+from autospec.envs.geodesic import geodesic_field, greedy_descent
+from autospec.envs.rooms import in_free_space, layout_tensors, rooms_step
+from autospec.envs.samplers import RegionSampler
+from autospec.scenario import load_scenario
+from autospec.trainers import PPOLearner, evaluate_best_mode
+
+
+def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = False,
+              cell: float = 0.25) -> list[dict]:
+    """One row per edge of ``scenario``'s original graph (see the module docstring)."""
+    sc = load_scenario(scenario, seed)
+    world, graph = sc.world(), sc.graph
+    if world.free_boxes is None:
+        raise ValueError(f"bench_edge_feasibility: {sc.name} is not a rooms world (no map)")
+    base = world.make_base_env(1)
+    tables = layout_tensors(base.layout)
+    base.close()
+
+    def step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return rooms_step(state, action, tables)
+
+    rows = []
+    for i, edge in enumerate(graph.edges):
+        gen = torch.Generator().manual_seed(seed * 1000 + i)
+        sampler = (world.initial if edge.source == graph.source
+                   else RegionSampler(graph.vertex(edge.source).region, world.state_dim))
+        s0 = sampler(starts, gen)
+        s0 = s0[in_free_space(s0, tables)]
+        target = graph.target_region(edge)
+        field = geodesic_field(world.free_boxes, target, edge.safety, cell)
+        t0 = time.perf_counter()
+        d = greedy_descent(field, target, edge.safety, step, s0, world.edge_horizon)
+        geo = field(s0)
+        row = {"edge": f"{edge.source}->{edge.target}", "starts": int(s0.shape[0]),
+               "geodesic_median": float(geo[torch.isfinite(geo)].median())
+               if torch.isfinite(geo).any() else None,
+               "oracle_rate": d.rate,
+               "oracle_steps_median": float(d.steps[d.reached].float().median())
+               if d.reached.any() else None,
+               "oracle_s": time.perf_counter() - t0}
+        if train:
+            row.update(_train(sc, world, sampler, target, edge.safety, field, seed))
+        rows.append(row)
+        print(_line(row), flush=True)
+    return rows
+
+
+def _train(sc, world, sampler, target, safety, field, seed: int) -> dict:
+    task = EdgeTask(sampler, target, safety, world.edge_horizon, world.edge_reward)
+    make_env = task.env_factory(world)
+    t0 = time.perf_counter()
+    res = PPOLearner(sc.train).train(make_env, sc.search.edge_budget,
+                                     torch.Generator().manual_seed(seed))
+    ev, _, _ = evaluate_best_mode(res.policy, make_env, sc.search.eval_episodes)
+    ep = ev.episodes
+    start, arrival = ep["start_state"][:, 0], ep["arrival_state"][:, 0]
+    gained = field(start) - field(arrival)
+    gained = gained[torch.isfinite(gained)]
+    return {"ppo_p": ev.p, "ppo_frames": res.env_steps, "ppo_s": time.perf_counter() - t0,
+            "ppo_geodesic_gained": float(gained.mean()) if gained.numel() else None,
+            "ppo_moved": float((arrival - start).norm(dim=-1).mean())}
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+
+
+def _line(row: dict) -> str:
+    keys = ("geodesic_median", "oracle_rate", "oracle_steps_median", "ppo_p",
+            "ppo_geodesic_gained", "ppo_moved")
+    return f"{row['edge']:<22}" + "".join(f"{k}={_fmt(row.get(k))}  " for k in keys if k in row)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--starts", type=int, default=500)
+    ap.add_argument("--train", action="store_true", help="also train the scenario's learner")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    rows = edge_rows(args.scenario, args.seed, starts=args.starts, train=args.train)
+    name = Path(args.scenario).stem
+    out = Path(args.out or f"benchmarks/results/edge_feasibility_{name}_seed{args.seed}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"scenario": args.scenario, "seed": args.seed, "train": args.train,
+                               "rows": rows}, indent=1))
+    print(f"saved {out}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
