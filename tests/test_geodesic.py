@@ -195,3 +195,15 @@ def test_geodesic_features_are_the_edge_envs_and_the_composed_policys() -> None:
     inside = torch.tensor([[24.0, 4.5]])
     assert torch.allclose(TargetFeatures(transform.features.anchor, transform.geodesic)(inside),
                           target_features(inside, transform.features.anchor))
+
+
+def test_the_feasibility_bench_reports_the_oracle_per_edge(tmp_path) -> None:
+    from benchmarks.bench_edge_feasibility import main
+    rows = main(["reach_refine", "--starts", "40", "--out", str(tmp_path / "f.json")])
+    import json
+    saved = json.loads((tmp_path / "f.json").read_text())
+    assert saved["rows"] == rows and saved["train"] is False
+    assert [r["edge"] for r in rows] == ["start->GOAL"]
+    (row,) = rows
+    assert 0 < row["starts"] <= 40 and 0.0 <= row["oracle_rate"] <= 1.0
+    assert "ppo_p" not in row
