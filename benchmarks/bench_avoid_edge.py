@@ -16,7 +16,9 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``box``      ``fast`` as it was before ``early_stop_trigger``: checks only once the window
   reaches the target;
 * ``trigger``  ``fast`` as shipped, spelled out (``action_bound = 1``);
-* ``bound11``, ``bound12``  ``fast`` with the policy on ``[-1.1, 1.1]`` / ``[-1.2, 1.2]``.
+* ``bound11``, ``bound12``  ``fast`` with the policy on ``[-1.1, 1.1]`` / ``[-1.2, 1.2]``;
+* ``norm``     ``fast`` with ``normalize_observations``; ``normscaled`` also ``reward_scale``
+  0.1 (what gridworld100's long maze edges needed).
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -50,7 +52,9 @@ VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "box": dict(action_bound=1.0, early_stop_trigger=1.0),
             "trigger": dict(action_bound=1.0),
             "bound11": dict(action_bound=1.1),
-            "bound12": dict(action_bound=1.2)}
+            "bound12": dict(action_bound=1.2),
+            "norm": dict(normalize_observations=True),
+            "normscaled": dict(normalize_observations=True, reward_scale=0.1)}
 
 
 
