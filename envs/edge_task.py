@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import Compose, EnvBase, StepCounter, Transform, TransformedEnv
 
 from autospec.specs import EVERYTHING, Region, SpecError
@@ -59,6 +59,7 @@ __all__ = [
     "TargetFeatures",
     "edge_geodesic",
     "EdgeTaskTransform",
+    "finite_bounds",
     "make_edge_env",
     "num_target_features",
     "target_anchor",
@@ -194,14 +195,20 @@ class EdgeReward:
                 raise ValueError(f"EdgeReward.{what} must be finite, got {v}")
 
 
-def _state_box_diameter(env: EnvBase) -> float | None:
-    spec = env.full_observation_spec.get("state", None)
+def finite_bounds(spec: TensorSpec | None) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(low, high)`` of a ``Bounded`` spec whose bounds are all finite, else None."""
     if not isinstance(spec, Bounded):
         return None
-    lo = spec.space.low.reshape(-1, spec.shape[-1])[0].double().numpy()
-    hi = spec.space.high.reshape(-1, spec.shape[-1])[0].double().numpy()
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+    low, high = spec.space.low, spec.space.high
+    return (low, high) if bool(torch.isfinite(low).all() and torch.isfinite(high).all()) else None
+
+
+def _state_box_diameter(env: EnvBase) -> float | None:
+    spec = env.full_observation_spec.get("state", None)
+    bounds = finite_bounds(spec)
+    if bounds is None:
         return None
+    lo, hi = (b.reshape(-1, spec.shape[-1])[0].double().numpy() for b in bounds)
     diam = float(np.linalg.norm(hi - lo))
     return diam if diam > 0 else None
 
@@ -298,21 +305,18 @@ class EdgeTaskTransform(Transform):
                                                 device=obs.device)
         return observation_spec
 
-    def _observation_spec(self, obs, shape: tuple[int, ...]):
+    def _observation_spec(self, obs: TensorSpec, shape: tuple[int, ...]) -> TensorSpec:
         """``Bounded`` when the base observation is (the features' bounds appended: angle in
-        ``[-pi, pi]`` or a unit direction, distance in ``[0, scale]``), else ``Unbounded``.
-        Learners may normalise by it (``PPOConfig.normalize_observations``)."""
-        low = getattr(getattr(obs, "space", None), "low", None)
-        if not isinstance(obs, Bounded) or not (torch.isfinite(low).all() and
-                                                torch.isfinite(obs.space.high).all()):
+        ``[-pi, pi]`` or a unit direction, distance in ``[0, distance_bound]``), else
+        ``Unbounded``. Learners may normalise by it (``PPOConfig.normalize_observations``)."""
+        bounds = finite_bounds(obs)
+        if bounds is None:
             return Unbounded(shape=shape, dtype=obs.dtype, device=obs.device)
         d = self.state_dim
         f_lo = [-math.pi, 0.0] if d == 2 else [-1.0] * d + [0.0]
         f_hi = [math.pi, self.distance_bound] if d == 2 else [1.0] * d + [self.distance_bound]
-        lead = obs.shape[:-1]
-        lo = torch.cat((obs.space.low, torch.tensor(f_lo, dtype=obs.dtype).expand(*lead, -1)), -1)
-        hi = torch.cat((obs.space.high, torch.tensor(f_hi, dtype=obs.dtype).expand(*lead, -1)),
-                       -1)
+        lo, hi = (torch.cat((b, torch.tensor(f, dtype=obs.dtype).expand(*obs.shape[:-1], -1)), -1)
+                  for b, f in zip(bounds, (f_lo, f_hi)))
         return Bounded(low=lo, high=hi, shape=shape, dtype=obs.dtype, device=obs.device)
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:

@@ -23,12 +23,14 @@ from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
+
+from autospec.envs.edge_task import finite_bounds
 
 from .config import ConfigError, PPOConfig
 from .evaluate import evaluate_best_mode
@@ -64,14 +66,12 @@ def observation_bounds(env: EnvBase) -> tuple[torch.Tensor, torch.Tensor]:
         ``normalize_observations`` has nothing to normalise by).
     """
     spec = env.observation_spec["observation"]
-    low, high = getattr(getattr(spec, "space", None), "low", None), \
-        getattr(getattr(spec, "space", None), "high", None)
-    if not isinstance(spec, Bounded) or not (torch.isfinite(low).all() and
-                                             torch.isfinite(high).all()):
+    bounds = finite_bounds(spec)
+    if bounds is None:
         raise ConfigError(f"normalize_observations: the env's observation spec is "
                           f"{type(spec).__name__}, not Bounded with finite bounds; turn the "
                           f"option off for this env")
-    return low, high
+    return bounds
 
 
 def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64, 64),
