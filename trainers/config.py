@@ -176,8 +176,8 @@ class PPOConfig(_ConfigBase):
     normalize_observations: bool = False
     """map each observation coordinate from the edge env's bounds (its ``Bounded``
     ``"observation"`` spec) to ``[-1, 1]`` before the networks (a fixed affine layer saved
-    with the weights). Raw positions of a 100 x 100 maze saturate tanh units; 9-rooms
-    coordinates are small enough without it"""
+    with the weights). A maze setting (gridworld100 needs it), off by default: on the 9-rooms
+    avoid edge it lost 9 of 10 seeds (benchmarks/results/avoid_edge_norm.json)"""
     activation: str = "tanh"
     """hidden activation: tanh | relu | elu"""
     action_bound: float = 1.0
