@@ -18,7 +18,7 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``trigger``  ``fast`` as shipped, spelled out (``action_bound = 1``);
 * ``bound11``, ``bound12``  ``fast`` with the policy on ``[-1.1, 1.1]`` / ``[-1.2, 1.2]``;
 * ``norm``     ``fast`` with ``normalize_observations``; ``normscaled`` also ``reward_scale``
-  0.1 (what gridworld100's long maze edges needed).
+  0.1 (what gridworld100's long maze edges needed); ``scaled``: ``reward_scale`` 0.1 alone.
 
 Each trained policy is evaluated on 500 episodes (mean action, falling back to sampled
 actions, as the search does). Prints a table and saves ``benchmarks/results/avoid_edge.json``.
@@ -54,7 +54,8 @@ VARIANTS = {"plain": dict(explore_starts=0.0, restart_after=0),
             "bound11": dict(action_bound=1.1),
             "bound12": dict(action_bound=1.2),
             "norm": dict(normalize_observations=True),
-            "normscaled": dict(normalize_observations=True, reward_scale=0.1)}
+            "normscaled": dict(normalize_observations=True, reward_scale=0.1),
+            "scaled": dict(reward_scale=0.1)}
 
 
 

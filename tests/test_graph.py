@@ -1,7 +1,5 @@
-import json
 
 import pytest
-import torch
 
 from autospec.specs import EVERYTHING, Box, SpecError
 from autospec.specs.graph import AbstractGraph, Edge, Vertex, compile_graph
