@@ -293,12 +293,15 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     # the avoid edge on 2-3 of 10 seeds (benchmarks/results/avoid_edge_bound.json). The
     # count-based bonus 0.3 over unit cells stays off: it solved the avoid edge on 10 of 10
     # bench seeds (avoid_edge_bonus3_trigger.json) but the 9-rooms suite with it failed the
-    # same share of runs and took longer on spec 5 (dirl_9rooms_bonus.md).
+    # same share of runs and took longer on spec 5 (dirl_9rooms_bonus.md). Rewards are scaled by
+    # 0.1 before GAE (value targets of dense distance rewards near -1 instead of -10, which the
+    # smooth-L1 critic fits faster): the avoid edge on 10 of 10 seeds in 248k frames on average,
+    # unscaled on 9 of 10 in 388k, measured side by side (avoid_edge_scaled.json).
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
                  explore_starts=0.5, restart_after=100_000, give_up_after=400_000,
-                 early_stop_check=256, early_stop_trigger=0.8),
+                 early_stop_check=256, early_stop_trigger=0.8, reward_scale=0.1),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 
