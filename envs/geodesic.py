@@ -83,21 +83,23 @@ class GeodesicField:
 
     def _descent_directions(self, lookahead: int = 4) -> torch.Tensor:
         """``[H, W, 2]``: unit vector from each cell's centre to the cell ``lookahead`` steps
-        along its shortest path (each step: the 8-neighbour minimising its distance plus the
-        step's length, i.e. the cell's predecessor in the Dijkstra tree); ``nan`` in target
-        cells, in cells that cannot reach it and where the path does not move."""
+        down the field (each step: the 8-neighbour minimising its distance plus the step's
+        length — the next cell of the shortest path, up to ties and the clearance factors the
+        distances already include); ``nan`` in target cells, in cells that cannot reach it and
+        where the path does not move."""
         h, w = self.shape
         dist = self.distance.double()
         pad = torch.nn.functional.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
         best = torch.full_like(dist, math.inf)
         nxt = torch.arange(h * w).reshape(h, w)
         ii, jj = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
-        for di, dj in sorted(((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b),
-                             key=lambda o: abs(o[0]) + abs(o[1])):   # straight steps win ties
-                d = pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] + self.cell * math.hypot(di, dj)
-                better = d < best
-                best = torch.where(better, d, best)
-                nxt = torch.where(better, (ii + di) * w + (jj + dj), nxt)
+        steps = sorted(((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b),
+                       key=lambda o: abs(o[0]) + abs(o[1]))         # straight steps win ties
+        for di, dj in steps:
+            d = pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] + self.cell * math.hypot(di, dj)
+            better = d < best
+            best = torch.where(better, d, best)
+            nxt = torch.where(better, (ii + di) * w + (jj + dj), nxt)
         stay = (dist == 0) | ~torch.isfinite(dist)     # sources and cut-off cells end paths
         nxt = torch.where(stay, torch.arange(h * w).reshape(h, w), nxt)
         flat = nxt.reshape(-1)
@@ -244,6 +246,9 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
     keeps the one whose end point has the smallest geodesic distance (a target state counts as
     ``-inf``). It needs no learning, so when it reaches the target from most starts within the
     edge horizon and a learner does not, the edge is a learning failure, not an infeasible task.
+
+    One batched ``step`` call per time step (a diagnostic: the loop runs over the horizon, not
+    over start states).
 
     :param step: batched dynamics ``(states [m, 2], actions [m, 2]) -> next states [m, 2]``.
     :param starts: ``[n, 2]`` start states in free space.
