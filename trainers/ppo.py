@@ -39,7 +39,8 @@ from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
                        torch_threads)
 
-__all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds", "SuccessTracker", "Clock", "ACTIVATIONS"]
+__all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
+           "SuccessTracker", "Clock", "ACTIVATIONS"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
