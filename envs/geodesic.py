@@ -91,7 +91,8 @@ class GeodesicField:
         dist = self.distance.double()
         pad = torch.nn.functional.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
         best = torch.full_like(dist, math.inf)
-        nxt = torch.arange(h * w).reshape(h, w)
+        here = torch.arange(h * w).reshape(h, w)
+        nxt = here
         ii, jj = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
         steps = sorted(((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b),
                        key=lambda o: abs(o[0]) + abs(o[1]))         # straight steps win ties
@@ -101,14 +102,12 @@ class GeodesicField:
             best = torch.where(better, d, best)
             nxt = torch.where(better, (ii + di) * w + (jj + dj), nxt)
         stay = (dist == 0) | ~torch.isfinite(dist)     # sources and cut-off cells end paths
-        nxt = torch.where(stay, torch.arange(h * w).reshape(h, w), nxt)
-        flat = nxt.reshape(-1)
-        end = torch.arange(h * w)
+        flat = torch.where(stay, here, nxt).reshape(-1)
+        end = here.reshape(-1)
         for _ in range(lookahead):
             end = flat[end]
-        start_ij = torch.stack((ii.reshape(-1), jj.reshape(-1)), dim=-1).float()
-        end_ij = torch.stack((end // w, end % w), dim=-1).float()
-        vec = (end_ij - start_ij).reshape(h, w, 2)
+        vec = torch.stack(((end // w).reshape(h, w) - ii, (end % w).reshape(h, w) - jj),
+                          dim=-1).float()
         norm = vec.norm(dim=-1, keepdim=True)
         return torch.where(norm > 0, vec / norm.clamp_min(1e-12), torch.full_like(vec, math.nan))
 
@@ -142,11 +141,10 @@ class GeodesicField:
         """Cells whose whole ``(2r + 1)^2`` neighbourhood is open (outside the grid: closed)."""
         if r <= 0:
             return open_.copy()
-        closed = torch.from_numpy(~open_).float()[None, None]
-        near = torch.nn.functional.max_pool2d(closed, 2 * r + 1, stride=1, padding=r)[0, 0]
-        border = np.zeros_like(open_)
-        border[:r], border[-r:], border[:, :r], border[:, -r:] = True, True, True, True
-        return open_ & ~(near.numpy() > 0) & ~border
+        closed = torch.nn.functional.pad(torch.from_numpy(~open_).float()[None, None],
+                                         (r, r, r, r), value=1.0)
+        near = torch.nn.functional.max_pool2d(closed, 2 * r + 1, stride=1)[0, 0]
+        return open_ & ~(near.numpy() > 0)
 
     def _dijkstra(self, open_: np.ndarray, sources: np.ndarray, tight: np.ndarray,
                   tight_cost: float) -> np.ndarray:

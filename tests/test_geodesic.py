@@ -205,5 +205,31 @@ def test_the_feasibility_bench_reports_the_oracle_per_edge(tmp_path) -> None:
     assert saved["rows"] == rows and saved["train"] is False
     assert [r["edge"] for r in rows] == ["start->GOAL"]
     (row,) = rows
-    assert 0 < row["starts"] <= 40 and 0.0 <= row["oracle_rate"] <= 1.0
+    # every start can reach the open room within the 30-step horizon; the oracle does
+    assert 0 < row["starts"] <= 40 and row["oracle_rate"] == 1.0
+    assert row["oracle_steps_median"] <= 30 and row["geodesic_median"] > 0
     assert "ppo_p" not in row
+
+
+def test_a_policy_that_follows_the_geodesic_features_reaches_the_target() -> None:
+    """The features are followable: full speed at the feature angle, nothing learned, takes
+    R01 (which must first go back through R00) to R20."""
+    from tensordict.nn import TensorDictModule
+    from autospec.envs.samplers import RegionSampler
+    from autospec.trainers import evaluate
+
+    def make_env(n: int):
+        return make_edge_env(RoomsEnv(NINE_ROOMS, n, seed=0), R20, EVERYTHING,
+                             RegionSampler(room_centre(0, 1), 2), horizon=40,
+                             reward=EdgeReward(shaping="geodesic"))
+
+    class Follow(torch.nn.Module):
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.stack((torch.ones_like(obs[..., 2]), obs[..., 2] / math.pi), -1)
+
+    follow = TensorDictModule(Follow(), in_keys=["observation"], out_keys=["action"])
+    assert evaluate(follow, make_env, 64).p == 1.0
+    # the straight features of DiRL's reward point into the wall between R01 and R11
+    straight = lambda n: make_edge_env(RoomsEnv(NINE_ROOMS, n, seed=0), R20, EVERYTHING,  # noqa: E731
+                                       RegionSampler(room_centre(0, 1), 2), horizon=40)
+    assert evaluate(follow, straight, 64).p == 0.0
