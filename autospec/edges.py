@@ -1,7 +1,8 @@
 """Learning one edge task, with a cache keyed by what defines the task.
 
 An edge task is defined by its start states, its target region, its safety region, the
-horizon, the learner (class and configuration) and the run seed. Two edges with the same
+horizon, the learner (class and configuration), the run seed and — with warm starts — the
+edge whose policy its learner starts from. Two edges with the same
 definition — in two passes of the search, in two refinement candidates, or before and after
 a crash — are learned once. The disk copy of the cache is the search's checkpoint: every
 learned edge is written (policy ``state_dict`` + JSON metadata, atomically) as soon as it is
@@ -35,7 +36,7 @@ from autospec.world import World, sampler_fingerprint
 if TYPE_CHECKING:
     from autospec.pool import EdgePool
 
-__all__ = ["EdgeTask", "EdgeOutcome", "EdgeCache", "learner_fingerprint", "learn_task",
+__all__ = ["EdgeTask", "WarmStart", "EdgeOutcome", "EdgeCache", "learner_fingerprint", "learn_task",
            "edge_generator"]
 
 
@@ -53,6 +54,22 @@ def learner_fingerprint(learner: EdgeLearner) -> str:
 
 
 @dataclass(frozen=True, eq=False)
+class WarmStart:
+    """Weights an edge's learner starts from: the policy of another edge of the same world
+    (the search's: the last edge of the best path into the source vertex)."""
+
+    key: str
+    """task key of the edge the weights come from (part of the new task's identity)"""
+    weights: dict[str, torch.Tensor]
+    """its policy's ``state_dict``"""
+
+    @staticmethod
+    def of(outcome: "EdgeOutcome") -> "WarmStart":
+        return WarmStart(outcome.key, {k: v.detach().clone()
+                                       for k, v in outcome.policy.state_dict().items()})
+
+
+@dataclass(frozen=True, eq=False)
 class EdgeTask:
     """What defines the task of one abstract edge."""
 
@@ -61,6 +78,8 @@ class EdgeTask:
     safety: Region
     horizon: int
     reward: EdgeReward = EdgeReward()
+    warm: WarmStart | None = None
+    """start the learner from these weights (``train(..., init=warm.weights)``)"""
 
     def key(self, learner: EdgeLearner, seed: int) -> str:
         h = hashlib.sha256()
@@ -70,6 +89,8 @@ class EdgeTask:
                  str(self.horizon), learner_fingerprint(learner), str(seed)]
         if self.reward != EdgeReward():      # keys of default-reward tasks stay as they were
             parts.append(json.dumps(dataclasses.asdict(self.reward), sort_keys=True))
+        if self.warm is not None:
+            parts.append(f"warm:{self.warm.key}")
         for part in parts:
             h.update(part.encode())
             h.update(b"|")
@@ -140,21 +161,38 @@ REACH_CHECK_STARTS = 256
 """start states drawn to decide whether an edge's target can be reached at all"""
 REACH_CHECK_CELL = 0.25
 """grid cell side of that check, in state units"""
+GRID_STRETCH = 1.25
+"""how much longer than the true shortest path the check's grid distance may be: an
+8-connected grid over-estimates by at most ~8% plus a few cells (``GeodesicField``); the
+rest is margin, so that no edge a policy could complete is skipped"""
 
 
 def unreachable_reason(world: World, task: EdgeTask, key: str) -> str | None:
-    """Why no policy can complete ``task`` — its target cut off from every start state by
-    walls and the safety region (rooms worlds; :class:`~autospec.envs.geodesic.GeodesicField`,
-    which over-approximates paths) — or None when a path may exist or the world has no map
-    (``World.free_boxes``)."""
+    """Why no policy can complete ``task``, or None when one may (or the world has no map,
+    ``World.free_boxes``). Rooms worlds, on :class:`~autospec.envs.geodesic.GeodesicField`'s
+    grid (which over-approximates paths):
+
+    * the target is cut off from every start state by walls and the safety region;
+    * with ``World.max_step``: the target is farther from every start state, along free and
+      safe space, than the edge horizon's steps can go (grid distance above
+      ``GRID_STRETCH * horizon * max_step`` plus four cells).
+    """
     if world.free_boxes is None:
         return None
     starts = task.start(REACH_CHECK_STARTS, edge_generator(key, "reach"))
     field = geodesic_field(world.free_boxes, task.target, task.safety, REACH_CHECK_CELL)
-    if bool(field.reaches(starts).any()):
+    where = f"{REACH_CHECK_STARTS} start states (geodesic check on {REACH_CHECK_CELL}-unit cells)"
+    if not bool(field.reaches(starts).any()):
+        return f"no path through free and safe space from any of {where} to the target: not trained"
+    if world.max_step is None:
         return None
-    return (f"no path through free and safe space from any of {REACH_CHECK_STARTS} start states "
-            f"to the target (geodesic check on {REACH_CHECK_CELL}-unit cells): not trained")
+    reach = GRID_STRETCH * task.horizon * world.max_step + 4 * REACH_CHECK_CELL
+    nearest = float(field(starts).min())
+    if nearest <= reach:
+        return None
+    return (f"the target is {nearest:.1f} units away along free and safe space from the nearest "
+            f"of {where}; {task.horizon} steps of at most {world.max_step:g} cannot get there: "
+            f"not trained")
 
 
 def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, budget: int,
@@ -171,9 +209,12 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
     unreachable = unreachable_reason(world, task, key)
     evaluation = edge_generator(key, "eval")
     if unreachable is None:
-        result = learner.train(make_env, budget, edge_generator(key, "train"))
+        init = {} if task.warm is None else {"init": task.warm.weights}
+        result = learner.train(make_env, budget, edge_generator(key, "train"), **init)
         policy, steps, curve, info = (result.policy, result.env_steps,
                                       [c.to_dict() for c in result.curve], dict(result.info))
+        if task.warm is not None:
+            info["warm_start"] = task.warm.key
         wall = time.perf_counter() - t0
         ev, deterministic, eval_steps = evaluate_best_mode(policy, make_env, eval_episodes,
                                                            generator=evaluation)

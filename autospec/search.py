@@ -4,7 +4,9 @@ Popping vertex ``u`` (most probable first, cost ``-log p``), every edge ``u -> v
 unexplored ``v`` is learned from the arrival states of the best path into ``u`` (for the
 source: the world's start distribution) and evaluated; ``v`` gets the successful arrival
 states. Edges with no success are recorded as bad, with the reason. The search stops at the
-first final vertex popped.
+first final vertex popped. With ``warm_start``, the learner of ``u -> v`` starts from the
+policy of the last edge of the best path into ``u`` (following the task features is a skill
+edges share; fresh weights for the source's edges).
 
 With refinement on, an edge whose success probability is below ``threshold`` is handed to
 the operators (SeqRefine, AddRefine, PastRefine, OrRefine, in that order). Each candidate's
@@ -23,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask
+from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart
 from autospec.envs.samplers import StartSampler, StateSetSampler
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.protocol import EdgeLearner
@@ -59,6 +61,9 @@ class SearchConfig:
     workers: int = 1
     """processes that learn edges ahead of the search, one core each (1: none, everything in
     the main process); results do not depend on it (``autospec/pool.py``)"""
+    warm_start: bool = False
+    """start each edge's learner from the policy of the edge that led to its source vertex
+    (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
@@ -156,15 +161,23 @@ class Search:
         self.edge_records: dict[str, EdgeRecord] = {}
         self.refinements: list[RefinementAttempt] = []
         self._tried: set[str] = set()
+        self._warm: dict[str, WarmStart] = {}
+        """per pass: the weights edges out of each reached vertex start from (warm_start)"""
 
     # ------------------------------------------------------------------ edges
-    def _task(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeTask:
+    def _task(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
+              warm: WarmStart | None) -> EdgeTask:
         return EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon,
-                        self.world.edge_reward)
+                        self.world.edge_reward, warm if self.config.warm_start else None)
+
+    def _arrived(self, out: EdgeOutcome) -> WarmStart | None:
+        """The warm start of the edges out of ``out``'s target (None without warm_start)."""
+        return WarmStart.of(out) if self.config.warm_start else None
 
     def _prefetch(self, graph: AbstractGraph, edges: list[tuple[Edge, StartSampler]],
                   speculative: bool = False) -> None:
-        self.cache.prefetch([self._task(graph, e, s) for e, s in edges], speculative=speculative)
+        self.cache.prefetch([self._task(graph, e, s, self._warm.get(e.source)) for e, s in edges],
+                            speculative=speculative)
 
     def _prefetch_frontier(self, graph: AbstractGraph, u: str | None, heap: list,
                            explored: set[str], start: dict[str, StartSampler]) -> None:
@@ -181,8 +194,9 @@ class Search:
             if v not in explored and v not in graph.finals:
                 self._prefetch(graph, out(v), speculative=True)
 
-    def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler) -> EdgeOutcome:
-        task = self._task(graph, edge, start)
+    def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
+               warm: WarmStart | None) -> EdgeOutcome:
+        task = self._task(graph, edge, start, warm)
         before = self.cache.env_steps
         out = self.cache.get(task)
         if out.key not in self.edge_records:
@@ -208,6 +222,7 @@ class Search:
         start: dict[str, StartSampler] = {graph.source: self.world.initial}
         parent: dict[str, Edge] = {}
         outcomes: dict[EdgeKey, EdgeOutcome] = {}
+        self._warm = {}
         explored: set[str] = set()
         heap: list[tuple[float, int, str]] = [(0.0, 0, graph.source)]
         tick = 1
@@ -225,7 +240,7 @@ class Search:
             for e in graph.out_edges(u):
                 if e.target in explored:
                     continue
-                out = self._learn(graph, e, start[u])
+                out = self._learn(graph, e, start[u], self._warm.get(u))
                 outcomes[e.key] = out
                 if self.config.refine and out.p < self.config.threshold \
                         and out.key not in self._tried:
@@ -240,6 +255,8 @@ class Search:
                     dist[e.target] = nd
                     parent[e.target] = e
                     start[e.target] = StateSetSampler(out.evaluation.arrival_states)
+                    if (warm := self._arrived(out)) is not None:
+                        self._warm[e.target] = warm
                     heapq.heappush(heap, (nd, tick, e.target))
                     tick += 1
                     self._prefetch_frontier(graph, None, heap, explored, start)
@@ -248,14 +265,14 @@ class Search:
     # ------------------------------------------------------------------ refinement
     def _local_score(self, graph: AbstractGraph, local: list[Edge],
                      start: dict[str, StartSampler]) -> float:
-        sampler = start[local[0].source]
+        sampler, warm = start[local[0].source], self._warm.get(local[0].source)
         score = 1.0
         for e in local:
-            out = self._learn(graph, e, sampler)
+            out = self._learn(graph, e, sampler, warm)
             score *= out.p
             if out.evaluation.successes == 0:
                 return 0.0
-            sampler = StateSetSampler(out.evaluation.arrival_states)
+            sampler, warm = StateSetSampler(out.evaluation.arrival_states), self._arrived(out)
         return score
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,

@@ -47,6 +47,10 @@ class World:
     free_boxes: tuple[Box, ...] | None = None
     """boxes whose union is free space, for worlds that have such a map (the rooms worlds);
     lets the search skip edges whose target no path reaches (``edges.unreachable_reason``)"""
+    max_step: float | None = None
+    """the farthest one step can move the state (rooms: 1 unit), if bounded; with
+    ``free_boxes`` it lets the search skip edges whose target lies farther along every path
+    than ``edge_horizon`` steps can go"""
 
 
 def sampler_fingerprint(sampler: StartSampler) -> str:

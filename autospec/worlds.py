@@ -141,6 +141,7 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
     task_h = int(env.get("task_horizon", 150))
     if kind in ("rooms", "gridworld100"):
         from autospec.envs.plotting import plot_rooms
+        from autospec.envs.layouts import MAX_STEP
         from autospec.envs.rooms import RoomsEnv
 
         if kind == "gridworld100":
@@ -160,7 +161,7 @@ def build_world(scenario: "Scenario", seed: int = 0) -> World:
 
         return World(f"{kind}:{layout.name}", make_rooms, initial, 2, edge_h, task_h,
                      tuple(regions.items()), draw, scenario.reward,
-                     free_boxes=layout.free_boxes())
+                     free_boxes=layout.free_boxes(), max_step=MAX_STEP)
     if kind in ("point3d", "panda"):
         from autospec.envs.panda import make_panda_wall_env
 

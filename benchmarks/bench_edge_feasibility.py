@@ -22,20 +22,34 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Sequence
 
 import torch
 
 from autospec.edges import EdgeTask
 from autospec.envs.geodesic import geodesic_field, greedy_descent
 from autospec.envs.rooms import in_free_space, layout_tensors, rooms_step
-from autospec.envs.samplers import RegionSampler
+from autospec.envs.samplers import RegionSampler, StartSampler
+from autospec.specs.graph import AbstractGraph, Edge
+from autospec.world import World
 from autospec.scenario import load_scenario
 from autospec.trainers import PPOLearner, evaluate_best_mode
 
 
+def source_sampler(world: World, graph: AbstractGraph, edge: Edge) -> StartSampler:
+    """Start states of ``edge`` without a search: the world's start distribution for the graph
+    source, else uniform over the source vertex's region."""
+    return (world.initial if edge.source == graph.source
+            else RegionSampler(graph.vertex(edge.source).region, world.state_dim))
+
+
 def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = False,
-              cell: float = 0.25) -> list[dict]:
-    """One row per edge of ``scenario``'s original graph (see the module docstring)."""
+              cell: float = 0.25, edges: Sequence[str] | None = None) -> list[dict]:
+    """One row per edge of ``scenario``'s original graph (see the module docstring).
+
+    :param edges: only these edges, written ``"U->V"`` (default: all); an unknown one is a
+        ``ValueError`` that lists the graph's edges.
+    """
     sc = load_scenario(scenario, seed)
     world, graph = sc.world(), sc.graph
     if world.free_boxes is None:
@@ -47,11 +61,17 @@ def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = 
     def step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return rooms_step(state, action, tables)
 
+    names = [f"{e.source}->{e.target}" for e in graph.edges]
+    unknown = sorted(set(edges or ()) - set(names))
+    if unknown:
+        raise ValueError(f"bench_edge_feasibility: no edge {', '.join(unknown)} in {sc.name}; "
+                         f"its edges are {', '.join(names)}")
     rows = []
     for i, edge in enumerate(graph.edges):
+        if edges and names[i] not in edges:
+            continue
         gen = torch.Generator().manual_seed(seed * 1000 + i)
-        sampler = (world.initial if edge.source == graph.source
-                   else RegionSampler(graph.vertex(edge.source).region, world.state_dim))
+        sampler = source_sampler(world, graph, edge)
         s0 = sampler(starts, gen)
         s0 = s0[in_free_space(s0, tables)]
         target = graph.target_region(edge)
@@ -105,10 +125,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--starts", type=int, default=500)
     ap.add_argument("--train", action="store_true", help="also train the scenario's learner")
+    ap.add_argument("--edges", default=None,
+                    help="comma-separated edges U->V to measure (default: all)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    rows = edge_rows(args.scenario, args.seed, starts=args.starts, train=args.train)
+    edges = [e.strip() for e in args.edges.split(",")] if args.edges else None
+    rows = edge_rows(args.scenario, args.seed, starts=args.starts, train=args.train, edges=edges)
     name = Path(args.scenario).stem
     out = Path(args.out or f"benchmarks/results/edge_feasibility_{name}_seed{args.seed}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -130,6 +130,34 @@ def test_unreachable_edges_are_named_only_in_worlds_with_a_map() -> None:
     assert unreachable_reason(mapped, open_, "0" * 20) is None
 
 
+def test_edges_beyond_the_horizon_are_skipped_and_those_within_it_are_not() -> None:
+    import dataclasses
+    from autospec.edges import EdgeTask, unreachable_reason
+    from autospec.envs.geodesic import greedy_descent
+    from autospec.envs.layouts import MAX_STEP
+    from autospec.envs.rooms import layout_tensors, rooms_step
+    from autospec.envs.samplers import RegionSampler
+    from autospec.world import World
+    r02, r22 = room_centre(0, 2), room_centre(2, 2)
+    start = RegionSampler(r02, 2)
+    blind = World("9 rooms", lambda n: RoomsEnv(NINE_ROOMS, n), start, 2,
+                  free_boxes=NINE_ROOMS.free_boxes())
+    mapped = dataclasses.replace(blind, max_step=MAX_STEP)
+    # R02 -> R22: the door between them is blocked, the way round is ~6 rooms long
+    far = EdgeTask(start, r22, EVERYTHING, 20)
+    assert unreachable_reason(blind, far, "0" * 20) is None          # no step bound: trained
+    reason = unreachable_reason(mapped, far, "0" * 20)
+    assert "20 steps of at most 1 cannot get there" in reason
+    # the bound never skips an edge the field's greedy descent completes in its horizon
+    tables = layout_tensors(NINE_ROOMS)
+    s0 = start(64, torch.Generator().manual_seed(0))
+    field = geodesic_field(NINE_ROOMS.free_boxes(), r22, EVERYTHING, 0.25)
+    d = greedy_descent(field, r22, EVERYTHING, lambda s, a: rooms_step(s, a, tables), s0, 120)
+    assert bool(d.reached.any())
+    fastest = int(d.steps[d.reached].min())
+    assert unreachable_reason(mapped, EdgeTask(start, r22, EVERYTHING, fastest), "0" * 20) is None
+
+
 def test_directions_follow_the_shortest_path_and_stop_where_it_ends() -> None:
     field = GeodesicField(NINE_ROOMS.free_boxes(), R20, EVERYTHING, 0.25)
     d = field.direction(torch.tensor([[4.0, 4.0], [14.0, 4.0], [24.0, 4.0], [9.0, 1.0]]))
@@ -233,3 +261,13 @@ def test_a_policy_that_follows_the_geodesic_features_reaches_the_target() -> Non
     straight = lambda n: make_edge_env(RoomsEnv(NINE_ROOMS, n, seed=0), R20, EVERYTHING,  # noqa: E731
                                        RegionSampler(room_centre(0, 1), 2), horizon=40)
     assert evaluate(follow, straight, 64).p == 0.0
+
+
+def test_the_warm_start_bench_trains_the_second_edge_both_ways(tmp_path) -> None:
+    from benchmarks.bench_warm_start import compare
+    out = compare("past_refine", "start->MID", "MID->GOAL", tries=1, budget=2048)
+    assert out["first"]["edge"] == "start->MID" and out["budget"] == 2048
+    assert [(r["start"], r["try"]) for r in out["rows"]] == [("fresh", 1), ("warm", 1)]
+    assert all(0.0 <= r["p"] <= 1.0 and r["frames"] >= 2048 for r in out["rows"])
+    with pytest.raises(ValueError, match="no edge start->GOAL in past_refine"):
+        compare("past_refine", "start->GOAL", "MID->GOAL", budget=2048)

@@ -309,6 +309,28 @@ def test_normalized_observations_use_the_env_bounds_learn_and_round_trip(tmp_pat
         learner.train(toy_edge_factory(), 2048, torch.Generator().manual_seed(0))
 
 
+def test_a_warm_start_begins_from_the_given_weights_with_this_envs_scaler() -> None:
+    from autospec.trainers.ppo import observation_bounds
+    make_env, _, _ = nine_rooms_edge_factory((0, 1), horizon=20)
+    low, high = observation_bounds(make_env(1))
+    learner = PPOLearner(PPOConfig.preset("fast", normalize_observations=True, lr=1e-12,
+                                          num_envs=64, frames_per_batch=1024))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(7)
+        init = learner.build_policy(4, 2).state_dict()     # placeholder bounds, other weights
+    weights = [k for k in init if not k.endswith(("loc", "half_width"))]
+    warm = learner.train(make_env, 1024, torch.Generator().manual_seed(0), init=init)
+    cold = learner.train(make_env, 1024, torch.Generator().manual_seed(0))
+    got, fresh = warm.policy.state_dict(), cold.policy.state_dict()
+    assert all(torch.allclose(got[k], init[k], atol=1e-6) for k in weights)
+    assert not all(torch.allclose(fresh[k], init[k], atol=1e-3) for k in weights)
+    assert torch.equal(got[_LOC], (low[0] + high[0]) / 2)          # this env's, not the init's
+    assert not torch.equal(init[_LOC], got[_LOC])
+    wrong = PPOLearner(PPOConfig.preset("fast")).build_policy(4, 2).state_dict()  # no scaler
+    with pytest.raises(ValueError, match="warm start: the weights do not fit"):
+        learner.train(make_env, 1024, torch.Generator().manual_seed(0), init=wrong)
+
+
 def test_on_batch_hook_sees_every_batch_and_its_time_is_not_counted() -> None:
     import time
     seen: list[tuple[int, int]] = []

@@ -33,3 +33,17 @@ def test_sac_config_rejects_unknown_keys() -> None:
     with pytest.raises(ConfigError, match="'buffer'"):
         SACConfig.from_dict({"buffer": 10})
     assert SACConfig.from_dict(SACConfig().to_dict()) == SACConfig()
+
+
+def test_sac_starts_from_warm_start_weights_and_refuses_ones_that_do_not_fit() -> None:
+    learner = SACLearner(SACConfig(num_envs=8, frames_per_batch=64, init_random_frames=128,
+                                   progress_bar=False))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(3)
+        init = learner.build_policy(4, 2).state_dict()
+    # the first batch is random frames only: no gradient step, the init's weights come back
+    res = learner.train(toy_edge_factory(), 64, torch.Generator().manual_seed(0), init=init)
+    assert all(torch.equal(v, init[k]) for k, v in res.policy.state_dict().items())
+    with pytest.raises(ValueError, match="warm start: the weights do not fit"):
+        learner.train(toy_edge_factory(), 64, torch.Generator().manual_seed(0),
+                      init=learner.build_policy(5, 2).state_dict())

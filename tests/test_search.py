@@ -70,6 +70,26 @@ def test_dijkstra_avoids_the_unlearnable_branch(tmp_path):
         run_scenario(tiny("achieve A or achieve B"), seed=0, out_dir=tmp_path)
 
 
+def test_warm_start_learns_each_edge_from_the_policy_that_led_to_its_source(tmp_path):
+    """(Whether it helps depends on the world: here the old edge heads the wrong way and B -> C
+    needs more frames than this budget; in gridworld100 it is what learns the long edges.)"""
+    sc = parse_scenario(TINY.replace("FORMULA", "achieve B; achieve C")
+                        .replace("refine = false", "refine = false\nwarm_start = true"), "t.toml")
+    res = run_scenario(sc, seed=0, out_dir=tmp_path, log=lambda s: None).result
+    assert res["search"]["warm_start"] is True
+    first, second = res["edges"]
+    assert (first["source"], second["source"]) == ("start", "B")
+    meta = {e["key"]: read_json(tmp_path / "edges" / e["key"] / "meta.json")
+            for e in (first, second)}
+    assert "warm_start" not in meta[first["key"]]["info"]             # the source: fresh
+    assert meta[second["key"]]["info"]["warm_start"] == first["key"]
+    # the same edge without a warm start is another task (another key)
+    cold = run_scenario(tiny("achieve B; achieve C"), seed=0, out_dir=tmp_path / "cold",
+                        log=lambda s: None).result
+    assert cold["edges"][0]["key"] == first["key"]
+    assert cold["edges"][1]["key"] != second["key"]
+
+
 def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
     """``workers = 2``: both out-edges of the source are learned at once, in two processes;
     every number of the result is that of the single-process run."""

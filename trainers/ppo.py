@@ -37,12 +37,16 @@ from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
-                       torch_threads)
+                       load_init, torch_threads)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+SCALER_BUFFERS = ("loc", "half_width")
+"""the buffers of :class:`ObservationScaler` (built per env, not carried by warm starts)"""
 
 
 class ObservationScaler(nn.Module):
@@ -194,8 +198,14 @@ class PPOLearner:
         return make_value(obs_dim, cfg.hidden_sizes, cfg.activation,
                           normalize=cfg.normalize_observations, obs_bounds=obs_bounds)
 
-    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator, *,
+              init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         """Run PPO on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
+
+        ``init``: warm-start actor weights (a ``state_dict`` of :meth:`build_policy`'s
+        architecture; its observation scaler is replaced by this env's); mean and scale are
+        the old edge's (resetting the scale to ~1 lost gridworld100's M2 -> MG, see
+        the README), the critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
 
         Stops early when ``config.early_stop_success`` is set and the success rate over the
         last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
@@ -203,9 +213,10 @@ class PPOLearner:
         """
         with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
             torch.manual_seed(draw_seed(generator))
-            return self._train(make_env, budget, generator)
+            return self._train(make_env, budget, generator, init)
 
-    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
+               init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
@@ -214,6 +225,7 @@ class PPOLearner:
         obs_dim, action_dim = env_dims(env)
         bounds = observation_bounds(env) if cfg.normalize_observations else None
         actor = self.build_policy(obs_dim, action_dim, bounds)
+        load_init(actor, init, keep=SCALER_BUFFERS)
         critic = self._critic(obs_dim, bounds)
         gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
         loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon,

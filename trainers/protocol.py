@@ -30,6 +30,11 @@ Conventions every learner follows:
 * Weights travel as a ``state_dict``: ``save_policy`` writes one, ``load_policy`` rebuilds
   the module with ``learner.build_policy(obs_dim, action_dim)`` and loads it with
   ``torch.load(weights_only=True)``.
+* Warm starts (optional): with ``[search] warm_start`` the search calls
+  ``train(make_env, budget, generator, init=weights)``, ``weights`` being the ``state_dict``
+  of a policy this learner returned for another edge of the same world; the learner starts
+  from them. Learners without an ``init`` keyword are never called with one unless that
+  option is set.
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
 
 __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
-           "load_policy", "env_dims", "draw_seed", "torch_threads"]
+           "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
@@ -102,12 +107,36 @@ class EdgeLearner(Protocol):
     """Anything that learns an edge policy from an env factory, a frame budget and a generator."""
 
     def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
-        """Learn a policy for the edge env built by ``make_env``, using about ``budget`` frames."""
+        """Learn a policy for the edge env built by ``make_env``, using about ``budget`` frames
+        (learners that support warm starts take an extra ``init`` keyword: see above)."""
         ...
 
     def build_policy(self, obs_dim: int, action_dim: int) -> TensorDictModule:
         """A fresh (untrained) policy module of the architecture ``train`` returns."""
         ...
+
+
+def load_init(actor: torch.nn.Module, init: dict[str, torch.Tensor] | None,
+              keep: tuple[str, ...] = ()) -> None:
+    """Load warm-start weights ``init`` into ``actor`` (nothing when None), except the entries
+    named ``keep`` (the last component of the state-dict name; e.g. the observation scaler's
+    buffers, built for this edge's env).
+
+    :raises ValueError: when ``init`` does not fit ``actor``'s architecture (names the keys).
+    """
+    if init is None:
+        return
+    own = actor.state_dict()
+    weights = {k: (own[k] if k in own and k.rsplit(".", 1)[-1] in keep else v)
+               for k, v in init.items()}
+    missing, unexpected = set(own) - set(weights), set(weights) - set(own)
+    if missing or unexpected:
+        raise ValueError(f"warm start: the weights do not fit this policy (missing "
+                         f"{sorted(missing)}, unexpected {sorted(unexpected)})")
+    try:
+        actor.load_state_dict(weights)
+    except RuntimeError as e:
+        raise ValueError(f"warm start: the weights do not fit this policy ({e})") from None
 
 
 def env_dims(env: EnvBase) -> tuple[int, int]:

@@ -19,7 +19,8 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from .config import SACConfig
 from .ppo import ACTIVATIONS, Clock, SuccessTracker, _progress, _report, make_actor
-from .protocol import MakeEnv, OnBatch, TrainResult, draw_seed, env_dims, torch_threads
+from .protocol import (MakeEnv, OnBatch, TrainResult, draw_seed, env_dims, load_init,
+                       torch_threads)
 
 __all__ = ["SACLearner", "make_qvalue"]
 
@@ -45,21 +46,25 @@ class SACLearner:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
         return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation)
 
-    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator, *,
+              init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         """Run SAC on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
 
-        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``.
+        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``. ``init``:
+        warm-start actor weights (the Q networks start fresh).
         """
         with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
             torch.manual_seed(draw_seed(generator))
-            return self._train(make_env, budget, generator)
+            return self._train(make_env, budget, generator, init)
 
-    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator) -> TrainResult:
+    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
+               init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
+        load_init(actor, init)
         qvalue = make_qvalue(obs_dim, action_dim, cfg.hidden_sizes, cfg.activation)
         loss_fn = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2",
                           alpha_init=cfg.alpha_init, target_entropy=-float(action_dim))

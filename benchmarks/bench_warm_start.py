@@ -1,0 +1,91 @@
+"""Does an edge learn better from the policy of the edge before it? Fresh vs warm-started PPO.
+
+    python -m benchmarks.bench_warm_start SCENARIO --first U->V --second V->W [--seed N]
+                                          [--tries 2]
+
+Trains ``first`` (the scenario's learner, budget ``[search].edge_budget``, start states as in
+``bench_edge_feasibility``), then ``second`` ``tries`` times from fresh weights and ``tries``
+times from ``first``'s policy (``train(..., init=weights)``, what ``[search] warm_start`` does),
+the same training generators for both; each evaluated as the search does. Prints a table and
+saves ``benchmarks/results/warm_start_<scenario>_seed<N>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from autospec.edges import EdgeTask
+from autospec.scenario import load_scenario
+from autospec.trainers import PPOLearner, evaluate_best_mode
+
+from .bench_edge_feasibility import source_sampler
+
+
+def compare(scenario: str, first: str, second: str, seed: int = 0, tries: int = 2,
+            budget: int | None = None) -> dict:
+    """One row per training of ``second`` (see the module docstring); ``budget``: frames per
+    training instead of the scenario's ``edge_budget``."""
+    sc = load_scenario(scenario, seed)
+    world, graph = sc.world(), sc.graph
+    edges = {f"{e.source}->{e.target}": e for e in graph.edges}
+    for name in (first, second):
+        if name not in edges:
+            raise ValueError(f"bench_warm_start: no edge {name} in {sc.name}; its edges are "
+                             f"{', '.join(edges)}")
+
+    def make_env(name: str):
+        e = edges[name]
+        return EdgeTask(source_sampler(world, graph, e), graph.target_region(e), e.safety,
+                        world.edge_horizon, world.edge_reward).env_factory(world)
+
+    learner, n = PPOLearner(sc.train), sc.search.eval_episodes
+    budget = sc.search.edge_budget if budget is None else budget
+
+    def run(name: str, gen_seed: int, init=None) -> dict:
+        env, t0 = make_env(name), time.perf_counter()
+        res = learner.train(env, budget, torch.Generator().manual_seed(gen_seed), init=init)
+        ev = evaluate_best_mode(res.policy, env, n)[0]
+        return {"p": ev.p, "frames": res.env_steps, "seconds": time.perf_counter() - t0,
+                "policy": res.policy}
+
+    base = run(first, 0)
+    print(f"{first}: p={base['p']:.3f} after {base['frames']} frames", flush=True)
+    init = base.pop("policy").state_dict()
+    rows = []
+    for t in range(1, tries + 1):
+        for how in ("fresh", "warm"):
+            r = run(second, t, init if how == "warm" else None)
+            r.pop("policy")
+            rows.append({"start": how, "try": t, **r})
+            print(f"{second} {how:<5} try {t}: p={r['p']:.3f} frames={r['frames']} "
+                  f"{r['seconds']:.0f} s", flush=True)
+    return {"scenario": scenario, "seed": seed, "first": {"edge": first, **base},
+            "second": second, "budget": budget, "rows": rows}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario")
+    ap.add_argument("--first", required=True)
+    ap.add_argument("--second", required=True)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tries", type=int, default=2)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    out = compare(args.scenario, args.first, args.second, args.seed, args.tries)
+    name = Path(args.scenario).stem
+    path = Path(args.out or f"benchmarks/results/warm_start_{name}_seed{args.seed}.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
+    print(f"saved {path}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
