@@ -4,8 +4,9 @@
                                           [--tries 2]
 
 Trains ``first`` (the scenario's learner, budget ``[search].edge_budget``, start states as in
-``bench_edge_feasibility``), then ``second`` ``tries`` times from fresh weights and ``tries``
-times from ``first``'s policy (``train(..., init=weights)``, what ``[search] warm_start`` does),
+``bench_edge_feasibility``), then ``second`` — from the states where ``first``'s evaluation
+episodes arrived, as the search does — ``tries`` times from fresh weights and ``tries`` times
+from ``first``'s policy (``train(..., init=weights)``, what ``[search] warm_start`` does),
 the same training generators for both; each evaluated as the search does. Prints a table and
 saves ``benchmarks/results/warm_start_<scenario>_seed<N>.json``.
 """
@@ -16,10 +17,12 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from autospec.edges import EdgeTask
+from autospec.envs.samplers import StartSampler, StateSetSampler
 from autospec.scenario import load_scenario
 from autospec.trainers import PPOLearner, evaluate_best_mode
 
@@ -38,29 +41,30 @@ def compare(scenario: str, first: str, second: str, seed: int = 0, tries: int = 
             raise ValueError(f"bench_warm_start: no edge {name} in {sc.name}; its edges are "
                              f"{', '.join(edges)}")
 
-    def make_env(name: str):
+    def make_env(name: str, start: StartSampler | None = None):
         e = edges[name]
-        return EdgeTask(source_sampler(world, graph, e), graph.target_region(e), e.safety,
-                        world.edge_horizon, world.edge_reward).env_factory(world)
+        return EdgeTask(start or source_sampler(world, graph, e), graph.target_region(e),
+                        e.safety, world.edge_horizon, world.edge_reward).env_factory(world)
 
     learner, n = PPOLearner(sc.train), sc.search.eval_episodes
     budget = sc.search.edge_budget if budget is None else budget
 
-    def run(name: str, gen_seed: int, init=None) -> dict:
-        env, t0 = make_env(name), time.perf_counter()
+    def run(env, gen_seed: int, init=None) -> tuple[dict, Any]:
+        t0 = time.perf_counter()
         res = learner.train(env, budget, torch.Generator().manual_seed(gen_seed), init=init)
         ev = evaluate_best_mode(res.policy, env, n)[0]
-        return {"p": ev.p, "frames": res.env_steps, "seconds": time.perf_counter() - t0,
-                "policy": res.policy}
+        return ({"p": ev.p, "frames": res.env_steps, "seconds": time.perf_counter() - t0},
+                (res.policy, ev))
 
-    base = run(first, 0)
+    base, (policy, ev) = run(make_env(first), 0)
     print(f"{first}: p={base['p']:.3f} after {base['frames']} frames", flush=True)
-    init = base.pop("policy").state_dict()
+    if ev.successes == 0:
+        raise RuntimeError(f"bench_warm_start: {first} was not learned (no arrival states)")
+    init, arrived = policy.state_dict(), make_env(second, StateSetSampler(ev.arrival_states))
     rows = []
     for t in range(1, tries + 1):
         for how in ("fresh", "warm"):
-            r = run(second, t, init if how == "warm" else None)
-            r.pop("policy")
+            r, _ = run(arrived, t, init if how == "warm" else None)
             rows.append({"start": how, "try": t, **r})
             print(f"{second} {how:<5} try {t}: p={r['p']:.3f} frames={r['frames']} "
                   f"{r['seconds']:.0f} s", flush=True)
