@@ -4,7 +4,9 @@ Popping vertex ``u`` (most probable first, cost ``-log p``), every edge ``u -> v
 unexplored ``v`` is learned from the arrival states of the best path into ``u`` (for the
 source: the world's start distribution) and evaluated; ``v`` gets the successful arrival
 states. Edges with no success are recorded as bad, with the reason. The search stops at the
-first final vertex popped. With ``warm_start``, the learner of ``u -> v`` starts from the
+first final vertex popped; among vertices of equal cost (exact ties: edges with p = 1.000) a
+final one is popped first, which finds a path as probable without learning the other ties'
+out-edges. With ``warm_start``, the learner of ``u -> v`` starts from the
 policy of the last edge of the best path into ``u`` (following the task features is a skill
 edges share; fresh weights for the source's edges).
 
@@ -190,7 +192,7 @@ class Search:
             return [(e, start[v]) for e in graph.out_edges(v) if e.target not in explored]
         if u is not None:
             self._prefetch(graph, out(u))
-        for _, _, v in sorted(heap):
+        for *_, v in sorted(heap):
             if v not in explored and v not in graph.finals:
                 self._prefetch(graph, out(v), speculative=True)
 
@@ -224,10 +226,11 @@ class Search:
         outcomes: dict[EdgeKey, EdgeOutcome] = {}
         self._warm = {}
         explored: set[str] = set()
-        heap: list[tuple[float, int, str]] = [(0.0, 0, graph.source)]
+        heap: list[tuple[float, bool, int, str]] = [(0.0, graph.source not in graph.finals, 0,
+                                                      graph.source)]
         tick = 1
         while heap:
-            d, _, u = heapq.heappop(heap)
+            d, _, _, u = heapq.heappop(heap)
             if u in explored:
                 continue
             explored.add(u)
@@ -257,7 +260,7 @@ class Search:
                     start[e.target] = StateSetSampler(out.evaluation.arrival_states)
                     if (warm := self._arrived(out)) is not None:
                         self._warm[e.target] = warm
-                    heapq.heappush(heap, (nd, tick, e.target))
+                    heapq.heappush(heap, (nd, e.target not in graph.finals, tick, e.target))
                     tick += 1
                     self._prefetch_frontier(graph, None, heap, explored, start)
         return PassResult(graph, None, outcomes)

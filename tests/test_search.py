@@ -90,6 +90,43 @@ def test_warm_start_learns_each_edge_from_the_policy_that_led_to_its_source(tmp_
     assert cold["edges"][1]["key"] != second["key"]
 
 
+class FollowLearner:
+    """A learner that learns nothing: full speed along the task features' angle (with
+    geodesic shaping that is the way round the walls, so rooms edges reach p = 1.000)."""
+
+    def build_policy(self, obs_dim: int, action_dim: int):
+        import math
+
+        import torch
+        from tensordict.nn import TensorDictModule
+
+        class Follow(torch.nn.Module):
+            def forward(self, obs: torch.Tensor) -> torch.Tensor:
+                return torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi), -1)
+        return TensorDictModule(Follow(), in_keys=["observation"], out_keys=["action"])
+
+    def train(self, make_env, budget, generator):
+        from autospec.trainers import TrainResult
+        from autospec.trainers.protocol import env_dims
+        env = make_env(1)
+        policy = self.build_policy(*env_dims(env))
+        env.close()
+        return TrainResult(policy, [], 0)
+
+
+def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):
+    """9-rooms spec 5 ((R20 avoiding R10) or R02; then R22): every edge has p = 1.000, so
+    R02 and R22 tie at cost 0; popping R22 first ends the search without R02 -> R22."""
+    from benchmarks.dirl_suites import scenario_text
+    text = scenario_text("9rooms", 5, 1000) + '\n[reward]\nshaping = "geodesic"\n'
+    res = run_scenario(parse_scenario(text, "spec5.toml"), seed=0, out_dir=tmp_path,
+                       learner=FollowLearner(), refine=False, log=lambda s: None).result
+    learned = {(e["source"], e["target"]): e["success_probability"] for e in res["edges"]}
+    assert set(learned) == {("start", "R20"), ("start", "R02"), ("R20", "R22")}
+    assert set(learned.values()) == {1.0}
+    assert res["path"] == ["start", "R20", "R22"] and res["success_probability"] == 1.0
+
+
 def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
     """``workers = 2``: both out-edges of the source are learned at once, in two processes;
     every number of the result is that of the single-process run."""
