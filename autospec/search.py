@@ -64,8 +64,8 @@ class SearchConfig:
     """processes that learn edges ahead of the search, one core each (1: none, everything in
     the main process); results do not depend on it (``autospec/pool.py``)"""
     add_from_failures: bool = False
-    """AddRefine on a trained edge without a successful rollout: a waypoint where the safe
-    rollouts ended instead of declining (``RefineOptions.add_from_failures``)"""
+    """AddRefine on an edge without a successful rollout: a waypoint where the safe rollouts
+    ended instead of declining (``RefineOptions.add_from_failures``)"""
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
@@ -293,10 +293,8 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        # an untrained edge's end states say nothing about where a waypoint could lie
-        from_failures = self.config.add_from_failures and "unreachable" not in out.info
         options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin,
-                                add_from_failures=from_failures)
+                                add_from_failures=self.config.add_from_failures)
         cands = list(candidates(graph, edge.key, rollouts, options))
         self._prefetch_candidates(graph, cands, start, parent)
         for cand in cands:

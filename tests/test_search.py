@@ -127,19 +127,6 @@ def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):
     assert res["path"] == ["start", "R20", "R22"] and res["success_probability"] == 1.0
 
 
-def test_add_from_failures_skips_edges_that_were_not_trained(tmp_path):
-    """Room (0, 1) is walled in: start -> A is not trained, so its end states are no evidence
-    for a waypoint and AddRefine declines as without the option."""
-    sc = parse_scenario(TINY.replace("FORMULA", "achieve A or achieve B")
-                        .replace("refine = false", "refine = true\nadd_from_failures = true"),
-                        "t.toml")
-    res = run_scenario(sc, seed=0, out_dir=tmp_path, log=lambda s: None).result
-    adds = [r for r in res["refinements"] if r["operator"] == "add"]
-    assert adds and all(r["edge"] == ["start", "A"] and not r["accepted"] for r in adds)
-    assert all(r["score"] is None for r in adds)                        # declined, not tried
-    assert res["path"] == ["start", "B"]
-
-
 def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
     """``workers = 2``: both out-edges of the source are learned at once, in two processes;
     every number of the result is that of the single-process run."""
