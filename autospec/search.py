@@ -63,9 +63,6 @@ class SearchConfig:
     workers: int = 1
     """processes that learn edges ahead of the search, one core each (1: none, everything in
     the main process); results do not depend on it (``autospec/pool.py``)"""
-    add_from_failures: bool = False
-    """AddRefine on an edge without a successful rollout: a waypoint where the safe rollouts
-    ended instead of declining (``RefineOptions.add_from_failures``)"""
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
@@ -293,8 +290,7 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin,
-                                add_from_failures=self.config.add_from_failures)
+        options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
         cands = list(candidates(graph, edge.key, rollouts, options))
         self._prefetch_candidates(graph, cands, start, parent)
         for cand in cands:

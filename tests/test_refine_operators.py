@@ -333,27 +333,6 @@ def test_add_refine_without_success_declines_and_single_success_is_a_cube():
     assert "one distinct point" in res1.record.evidence["hull_note"]
 
 
-def test_add_refine_from_failures_puts_the_waypoint_where_safe_rollouts_ended():
-    r = lava_rollouts()
-    none = Rollouts(r.states, r.mask, torch.zeros(r.n, dtype=torch.bool), r.violated)
-    safe = ~none.violated
-    assert bool(safe.any()) and bool(none.violated.any())
-    res = add_refine(chain(), ("MID", "GOAL"), none, add_from_failures=True)
-    assert not res.declined and res.record.evidence["from_failures"] is True
-    assert "end states of" in res.record.reason
-    region = res.graph.vertex("MID_add").region
-    assert bool(region.contains(none.end_states[safe]).all())
-    # inside the edge's safety region, so sound (Theorem 1) and checked as such
-    assert not bool(region.contains(torch.tensor([[4.0, 4.0]])).any())
-    assert res.record.evidence["midpoints"] == int(safe.sum())
-    assert check_records([res.record]).ok
-    # nothing that stayed safe: nowhere to put it
-    unsafe = Rollouts(r.states, r.mask, torch.zeros(r.n, dtype=torch.bool),
-                      torch.ones(r.n, dtype=torch.bool))
-    res = add_refine(chain(), ("MID", "GOAL"), unsafe, add_from_failures=True)
-    assert res.declined and "none that stayed safe" in res.record.reason
-
-
 def test_add_refine_waypoint_is_sound_on_its_own_successes():
     g, r = chain(), lava_rollouts()
     res = add_refine(g, ("MID", "GOAL"), r)

@@ -248,12 +248,8 @@ def test_theorem1_every_operator_refines(case):
     sat_g = graph_satisfies(graph, walks, mask)
     sat_spec = spec_satisfies(spec, walks, mask)
     assert torch.equal(sat_g, sat_spec)
-    failed = Rollouts(rollouts.states, rollouts.mask, torch.zeros(rollouts.n, dtype=torch.bool),
-                      rollouts.violated)               # AddRefine's waypoint from end states
-    variants = [(name, op, rollouts, {}) for name, op in OPERATORS.items()]
-    variants.append(("add from failures", OPERATORS["add"], failed, {"add_from_failures": True}))
-    for name, op, data, options in variants:
-        res = op(graph, key, data, **options)
+    for name, op in OPERATORS.items():
+        res = op(graph, key, rollouts)
         if res.declined:
             assert res.graph is None and res.record.reason
             continue

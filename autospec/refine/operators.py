@@ -12,9 +12,7 @@ whose ``reason`` says why.
                β(e))`` (Alg. 3)
 ``seq``        both on one edge (Alg. 4), whichever has evidence
 ``add``        waypoint ``w``, ``β(w) = hull(midpoints of successes) ∩ β(e)``; ``e`` becomes
-               ``u -> w -> u'``, both legs with safety ``β(e)`` (Alg. 5). With
-               ``add_from_failures`` and no success: the hull of where the rollouts that
-               stayed safe ended (an extension: the first leg is what the policy does)
+               ``u -> w -> u'``, both legs with safety ``β(e)`` (Alg. 5)
 ``past``       ``β(u) := β(u) ∩ {successful side of a linear SVM on start states}`` (Alg. 6)
 ``or``         for each other parent ``u_i`` of ``u'``: a copy ``c_i`` of ``u_i`` and the detour
                ``u -> c_i -> u'`` with safeties ``β(e)`` and ``β(e) ∩ β(e_i)`` (Alg. 7, on a copy)
@@ -39,8 +37,7 @@ Hull and SVM dims: ``options.dims`` if given, else the dims of the region being 
 
 When an operator declines (``graph is None``; ``record.reason`` says which rule):
 
-* reach / add: no successful rollout (or none with a state inside the target); add with
-  ``add_from_failures``: no rollout at all that stayed safe;
+* reach / add: no successful rollout (or none with a state inside the target);
 * avoid: no rollout violated ``β(e)`` or ended outside it; or the hull to remove holds more
   than ``max_start_covered`` of the start states;
 * seq: both of its parts declined;
@@ -109,11 +106,6 @@ class RefineOptions:
     successful start states"""
     or_parents: tuple[str, ...] | None = None
     """OrRefine: use only these other parents of the target (``None``: all)"""
-    add_from_failures: bool = False
-    """AddRefine without a successful rollout: put the waypoint at the hull of the end
-    states of the rollouts that timed out safely instead of declining (not in the paper:
-    for edges longer than the horizon lets the policy go, where no rollout can succeed;
-    sound like any waypoint inside ``β(e)``)"""
 
     def __post_init__(self) -> None:
         if int(self.k) != self.k or self.k < 1:
@@ -405,32 +397,20 @@ def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     rollouts) ∩ β(e)``; the edge ``u -> u'`` becomes ``u -> w -> u'``, both legs keeping
     ``β(e)``. The waypoint is named ``graph.fresh_name(f"{u}_add")``.
 
-    Declines without a successful rollout — unless ``add_from_failures``: then ``β(w)`` is
-    the hull of the end states of the rollouts that timed out without leaving ``β(e)``
-    (declines when there are none).
+    Declines without a successful rollout.
     """
     opts = _options(options, overrides)
     e = _prepare(graph, edge, rollouts)
     u, v = e.key
     c, b = e.safety, graph.vertex(v).region
     ev: dict[str, Any] = {"rollouts": rollouts.n, "successes": rollouts.n_success}
-    if rollouts.n_success > 0:
-        points, where = rollouts.midpoints(rollouts.success), (
-            f"the midpoints of {rollouts.n_success} successful rollout(s)")
-    elif not opts.add_from_failures:
+    if rollouts.n_success == 0:
         return _declined("add", e.key, "no successful rollout: there is no evidence of where "
                                        "a waypoint could lie", ev)
-    else:
-        safe = ~rollouts.violated
-        if not bool(safe.any()):
-            return _declined("add", e.key, "no successful rollout and none that stayed safe: "
-                                           "no end state to put a waypoint at", ev)
-        points = rollouts.end_states[safe]
-        where = f"the end states of {int(safe.sum())} safe, timed-out rollout(s)"
-        ev["from_failures"] = True
+    mids = rollouts.midpoints(rollouts.success)
     dims = _dims(opts, rollouts.state_dim, (b, c))
-    hull, info = _hull(points, dims, opts, _scale(rollouts, dims))
-    ev.update(info, midpoints=int(points.shape[0]))
+    hull, info = _hull(mids, dims, opts, _scale(rollouts, dims))
+    ev.update(info, midpoints=int(mids.shape[0]))
     region = Intersection.of(hull, c)
     w = graph.fresh_name(f"{u}_add")
     first, second = Edge(u, w, c), Edge(w, v, c)
@@ -439,7 +419,8 @@ def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
         "add", e.key, ev, {"edge": _edge_json(e)},
         {"waypoint": {"name": w, "region": region.to_dict()},
          "edges": [_edge_json(first), _edge_json(second)]},
-        False, f"waypoint {w} at the hull of {where}; {u}->{v} becomes {u}->{w}->{v}",
+        False, f"waypoint {w} at the hull of the midpoints of {rollouts.n_success} successful "
+               f"rollout(s); {u}->{v} becomes {u}->{w}->{v}",
         (Containment(region, c, f"waypoint {w} ⊆ safety of {u}->{v}"),
          Containment(first.safety, c, f"safety of {u}->{w} ⊆ safety of {u}->{v}"),
          Containment(second.safety, c, f"safety of {w}->{v} ⊆ safety of {u}->{v}")))
