@@ -8,7 +8,8 @@ first final vertex popped; among vertices of equal cost (exact ties: edges with 
 final one is popped first, which finds a path as probable without learning the other ties'
 out-edges. With ``warm_start``, the learner of ``u -> v`` starts from the
 policy of the last edge of the best path into ``u`` (following the task features is a skill
-edges share; fresh weights for the source's edges).
+edges share; fresh weights for the source's edges); a refinement candidate's tightened copy
+of the refined edge (SeqRefine's, PastRefine's) starts from that edge's own policy.
 
 With refinement on, an edge whose success probability is below ``threshold`` is handed to
 the operators (SeqRefine, AddRefine, PastRefine, OrRefine, in that order). Each candidate's
@@ -177,9 +178,10 @@ class Search:
         return WarmStart.of(out) if self.config.warm_start else None
 
     def _prefetch(self, graph: AbstractGraph, edges: list[tuple[Edge, StartSampler]],
-                  speculative: bool = False) -> None:
-        self.cache.prefetch([self._task(graph, e, s, self._warm.get(e.source)) for e, s in edges],
-                            speculative=speculative)
+                  speculative: bool = False, warm: WarmStart | None = None) -> None:
+        """Hand ``edges`` to the pool, warm-started from ``warm`` or their source's policy."""
+        self.cache.prefetch([self._task(graph, e, s, warm or self._warm.get(e.source))
+                             for e, s in edges], speculative=speculative)
 
     def _prefetch_frontier(self, graph: AbstractGraph, u: str | None, heap: list,
                            explored: set[str], start: dict[str, StartSampler]) -> None:
@@ -267,10 +269,16 @@ class Search:
 
     # ------------------------------------------------------------------ refinement
     def _local_score(self, graph: AbstractGraph, local: list[Edge],
-                     start: dict[str, StartSampler]) -> float:
+                     start: dict[str, StartSampler],
+                     refined: tuple[EdgeKey, WarmStart | None] | None = None) -> float:
+        """Product of the success probabilities along ``local``, learned in order. With
+        ``refined = (key, warm)`` the edge of that key — a tightened version of the edge being
+        refined — starts from ``warm`` (its own unrefined policy) instead."""
         sampler, warm = start[local[0].source], self._warm.get(local[0].source)
         score = 1.0
         for e in local:
+            if refined is not None and e.key == refined[0] and refined[1] is not None:
+                warm = refined[1]
             out = self._learn(graph, e, sampler, warm)
             score *= out.p
             if out.evaluation.successes == 0:
@@ -292,7 +300,7 @@ class Search:
         best: RefinementAttempt | None = None
         options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
         cands = list(candidates(graph, edge.key, rollouts, options))
-        self._prefetch_candidates(graph, cands, start, parent)
+        self._prefetch_candidates(graph, cands, start, parent, edge, out)
         for cand in cands:
             rec = cand.record.to_dict()
             if cand.graph is None:
@@ -309,7 +317,8 @@ class Search:
                 if extra:
                     baseline = self._local_score(graph, [graph.edge(*e.key) for e in
                                                          local[:extra]] + [edge], start)
-                score = max(score, self._local_score(cand.graph, local, start))
+                score = max(score, self._local_score(cand.graph, local, start,
+                                                     (edge.key, self._arrived(out))))
             if score < 0:
                 rec["reason"] = "its local path starts at a vertex with no known start states"
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
@@ -335,7 +344,8 @@ class Search:
         return None
 
     def _prefetch_candidates(self, graph: AbstractGraph, cands: list,
-                             start: dict[str, StartSampler], parent: dict[str, Edge]) -> None:
+                             start: dict[str, StartSampler], parent: dict[str, Edge],
+                             edge: Edge, out: EdgeOutcome) -> None:
         """Hand the first edge of each candidate's local path to the pool (the first
         candidate's surely, the others on free workers)."""
         if self.cache.pool is None:
@@ -347,8 +357,9 @@ class Search:
             for alternative in cand.alternatives or (cand.local_path,):
                 local = self._local_edges(graph, cand.graph, alternative, start, parent)
                 if local:
+                    warm = self._arrived(out) if local[0].key == edge.key else None
                     self._prefetch(cand.graph, [(local[0], start[local[0].source])],
-                                   speculative=not first)
+                                   speculative=not first, warm=warm)
                     first = False
 
     @staticmethod

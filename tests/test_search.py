@@ -105,13 +105,30 @@ class FollowLearner:
                 return torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi), -1)
         return TensorDictModule(Follow(), in_keys=["observation"], out_keys=["action"])
 
-    def train(self, make_env, budget, generator):
+    def train(self, make_env, budget, generator, init=None):    # init: nothing to start from
         from autospec.trainers import TrainResult
         from autospec.trainers.protocol import env_dims
         env = make_env(1)
         policy = self.build_policy(*env_dims(env))
         env.close()
         return TrainResult(policy, [], 0)
+
+
+def test_a_tightened_copy_of_the_refined_edge_starts_from_its_own_policy():
+    import torch
+    from autospec.edges import WarmStart
+    from autospec.search import Search, SearchConfig
+    sc = tiny("achieve B; achieve C")
+    world, graph = sc.world(), sc.graph
+    search = Search(graph, world, FollowLearner(), SearchConfig(warm_start=True, refine=False),
+                    log=lambda s: None)
+    own = WarmStart("e" * 20, {"w": torch.zeros(1)})
+    first = graph.edge("start", "B")
+    start = {"start": world.initial}
+    search._local_score(graph, [first], start, refined=(first.key, own))
+    search._local_score(graph, [first], start)
+    infos = [o.info for o in search.cache._memory.values()]
+    assert sorted(i.get("warm_start", "fresh") for i in infos) == ["e" * 20, "fresh"]
 
 
 def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):
