@@ -187,7 +187,9 @@ def unreachable_reason(world: World, task: EdgeTask, key: str) -> str | None:
     if world.max_step is None:
         return None
     reach = GRID_STRETCH * task.horizon * world.max_step + 4 * REACH_CHECK_CELL
-    nearest = float(field(starts).min())
+    distance = field(starts)
+    distance = distance[torch.isfinite(distance)]   # `reaches` also counts neighbouring cells
+    nearest = float(distance.min()) if distance.numel() else 0.0
     if nearest <= reach:
         return None
     return (f"the target is {nearest:.1f} units away along free and safe space from the nearest "

@@ -270,14 +270,14 @@ class Search:
     # ------------------------------------------------------------------ refinement
     def _local_score(self, graph: AbstractGraph, local: list[Edge],
                      start: dict[str, StartSampler],
-                     refined: tuple[EdgeKey, WarmStart | None] | None = None) -> float:
+                     refined: tuple[EdgeKey, WarmStart] | None = None) -> float:
         """Product of the success probabilities along ``local``, learned in order. With
         ``refined = (key, warm)`` the edge of that key — a tightened version of the edge being
         refined — starts from ``warm`` (its own unrefined policy) instead."""
         sampler, warm = start[local[0].source], self._warm.get(local[0].source)
         score = 1.0
         for e in local:
-            if refined is not None and e.key == refined[0] and refined[1] is not None:
+            if refined is not None and e.key == refined[0]:
                 warm = refined[1]
             out = self._learn(graph, e, sampler, warm)
             score *= out.p
@@ -300,7 +300,9 @@ class Search:
         best: RefinementAttempt | None = None
         options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
         cands = list(candidates(graph, edge.key, rollouts, options))
-        self._prefetch_candidates(graph, cands, start, parent, edge, out)
+        own = self._arrived(out)             # the refined edge's tightened copies start from it
+        refined = None if own is None else (edge.key, own)
+        self._prefetch_candidates(graph, cands, start, parent, refined)
         for cand in cands:
             rec = cand.record.to_dict()
             if cand.graph is None:
@@ -317,8 +319,7 @@ class Search:
                 if extra:
                     baseline = self._local_score(graph, [graph.edge(*e.key) for e in
                                                          local[:extra]] + [edge], start)
-                score = max(score, self._local_score(cand.graph, local, start,
-                                                     (edge.key, self._arrived(out))))
+                score = max(score, self._local_score(cand.graph, local, start, refined))
             if score < 0:
                 rec["reason"] = "its local path starts at a vertex with no known start states"
                 self.refinements.append(RefinementAttempt(rec["operator"], edge.key, False, None,
@@ -345,7 +346,7 @@ class Search:
 
     def _prefetch_candidates(self, graph: AbstractGraph, cands: list,
                              start: dict[str, StartSampler], parent: dict[str, Edge],
-                             edge: Edge, out: EdgeOutcome) -> None:
+                             refined: tuple[EdgeKey, WarmStart] | None) -> None:
         """Hand the first edge of each candidate's local path to the pool (the first
         candidate's surely, the others on free workers)."""
         if self.cache.pool is None:
@@ -357,7 +358,7 @@ class Search:
             for alternative in cand.alternatives or (cand.local_path,):
                 local = self._local_edges(graph, cand.graph, alternative, start, parent)
                 if local:
-                    warm = self._arrived(out) if local[0].key == edge.key else None
+                    warm = refined[1] if refined and local[0].key == refined[0] else None
                     self._prefetch(cand.graph, [(local[0], start[local[0].source])],
                                    speculative=not first, warm=warm)
                     first = False

@@ -36,6 +36,17 @@ from autospec.scenario import load_scenario
 from autospec.trainers import PPOLearner, evaluate_best_mode
 
 
+def edges_by_name(sc, names: Sequence[str] | None = None) -> dict[str, Edge]:
+    """The edges of ``sc``'s original graph by ``"U->V"`` name; ``names`` must all be among
+    them (``ValueError`` listing the graph's edges otherwise)."""
+    edges = {f"{e.source}->{e.target}": e for e in sc.graph.edges}
+    unknown = sorted(set(names or ()) - set(edges))
+    if unknown:
+        raise ValueError(f"no edge {', '.join(unknown)} in {sc.name}; its edges are "
+                         f"{', '.join(edges)}")
+    return edges
+
+
 def source_sampler(world: World, graph: AbstractGraph, edge: Edge) -> StartSampler:
     """Start states of ``edge`` without a search: the world's start distribution for the graph
     source, else uniform over the source vertex's region."""
@@ -61,11 +72,7 @@ def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = 
     def step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return rooms_step(state, action, tables)
 
-    names = [f"{e.source}->{e.target}" for e in graph.edges]
-    unknown = sorted(set(edges or ()) - set(names))
-    if unknown:
-        raise ValueError(f"bench_edge_feasibility: no edge {', '.join(unknown)} in {sc.name}; "
-                         f"its edges are {', '.join(names)}")
+    names = list(edges_by_name(sc, edges))
     rows = []
     for i, edge in enumerate(graph.edges):
         if edges and names[i] not in edges:

@@ -26,7 +26,7 @@ from autospec.envs.samplers import StartSampler, StateSetSampler
 from autospec.scenario import load_scenario
 from autospec.trainers import PPOLearner, evaluate_best_mode
 
-from .bench_edge_feasibility import source_sampler
+from .bench_edge_feasibility import edges_by_name, source_sampler
 
 
 def compare(scenario: str, first: str, second: str, seed: int = 0, tries: int = 2,
@@ -35,11 +35,7 @@ def compare(scenario: str, first: str, second: str, seed: int = 0, tries: int = 
     training instead of the scenario's ``edge_budget``."""
     sc = load_scenario(scenario, seed)
     world, graph = sc.world(), sc.graph
-    edges = {f"{e.source}->{e.target}": e for e in graph.edges}
-    for name in (first, second):
-        if name not in edges:
-            raise ValueError(f"bench_warm_start: no edge {name} in {sc.name}; its edges are "
-                             f"{', '.join(edges)}")
+    edges = edges_by_name(sc, (first, second))
 
     def make_env(name: str, start: StartSampler | None = None):
         e = edges[name]

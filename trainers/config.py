@@ -295,8 +295,9 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
     # bench seeds (avoid_edge_bonus3_trigger.json) but the 9-rooms suite with it failed the
     # same share of runs and took longer on spec 5 (dirl_9rooms_bonus.md). Rewards are scaled by
     # 0.1 before GAE (value targets of dense distance rewards of about -1 instead of about -10,
-    # by estimate, which the smooth-L1 critic fits faster): the avoid edge on 10 of 10 seeds in 248k frames on average,
-    # unscaled on 9 of 10 in 388k, measured side by side (avoid_edge_scaled.json).
+    # by estimate, which the smooth-L1 critic fits faster): the avoid edge on 10 of 10 seeds in
+    # 248k frames on average, unscaled on 9 of 10 in 388k, measured side by side
+    # (avoid_edge_scaled.json).
     "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
                  lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                  entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
