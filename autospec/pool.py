@@ -12,7 +12,10 @@ the same single torch thread), and the search consumes outcomes in its own order
 ahead for an edge the search never asks for costs wall time only: it is not counted in the
 run's env steps.
 
-Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process.
+Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process. They
+are forked where the platform can (:func:`start_method`): a spawned worker imports torch,
+torchrl and autospec again before its first edge, which took 5.5-6.4 s of every run's wall
+time on the 2-core machine (2 workers; a forked pool is ready in well under a second).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import copy
 import multiprocessing as mp
 import os
+import sys
 import threading
 import time
 from multiprocessing.pool import AsyncResult
@@ -30,7 +34,7 @@ import torch
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
-__all__ = ["EdgePool"]
+__all__ = ["EdgePool", "start_method"]
 
 _WORKER: dict[str, Any] = {}
 
@@ -42,6 +46,18 @@ def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
         time.sleep(every_s)
         if os.getppid() != parent:
             os._exit(1)
+
+
+def start_method() -> str:
+    """"fork" on platforms that have it, else "spawn"; also "spawn" where a forked child could
+    not work: CUDA initialised here (a forked child cannot use it) or this process a Ray worker
+    (its gRPC threads are not fork-safe). Forking is safe for the workers' torch: each sets one
+    intra-op thread before any work, so no inherited OpenMP state is used."""
+    ray = sys.modules.get("ray")
+    if "fork" not in mp.get_all_start_methods() or torch.cuda.is_initialized() \
+            or (ray is not None and ray.is_initialized()):
+        return "spawn"
+    return "fork"
 
 
 def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
@@ -76,7 +92,7 @@ class EdgePool:
         if getattr(config, "progress_bar", False):   # bars of parallel workers would garble
             learner = copy.copy(learner)
             learner.config = config.replace(progress_bar=False)
-        self._pool = mp.get_context("spawn").Pool(workers, _init_worker,
+        self._pool = mp.get_context(start_method()).Pool(workers, _init_worker,
                                                   (world_factory, learner, os.getpid()))
         self._jobs: dict[str, AsyncResult] = {}
 

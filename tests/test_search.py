@@ -165,8 +165,9 @@ def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
     assert one["path"] == ["start", "B", "C"]
 
 
-def _spawned_children(pid: int) -> list[int]:
-    """Live multiprocessing workers whose parent is ``pid`` (read from /proc)."""
+def _pool_children(pid: int) -> list[int]:
+    """Live child processes of ``pid`` other than multiprocessing's resource tracker (read
+    from /proc): the pool workers, forked or spawned."""
     out = []
     for d in os.listdir("/proc"):
         if not d.isdigit():
@@ -176,7 +177,7 @@ def _spawned_children(pid: int) -> list[int]:
             cmd = Path(f"/proc/{d}/cmdline").read_bytes()
         except OSError:
             continue
-        if int(stat[1]) == pid and stat[0] != "Z" and b"spawn_main" in cmd:
+        if int(stat[1]) == pid and stat[0] != "Z" and b"resource_tracker" not in cmd:
             out.append(int(d))
     return out
 
@@ -201,7 +202,7 @@ def test_pool_workers_end_when_the_search_is_killed(tmp_path):
                             start_new_session=True)
     try:
         deadline = time.time() + 120
-        while len(workers := _spawned_children(proc.pid)) < 2:
+        while len(workers := _pool_children(proc.pid)) < 2:
             assert proc.poll() is None and time.time() < deadline
             time.sleep(0.2)
         time.sleep(3)                                   # both have their edge task
@@ -217,6 +218,24 @@ def test_pool_workers_end_when_the_search_is_killed(tmp_path):
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is Linux's default")
+def test_the_pool_forks_unless_a_child_could_not_work(monkeypatch):
+    import types
+
+    import torch
+
+    from autospec.pool import start_method
+
+    assert start_method() == "fork"
+    monkeypatch.setitem(sys.modules, "ray", types.SimpleNamespace(is_initialized=lambda: False))
+    assert start_method() == "fork"
+    monkeypatch.setitem(sys.modules, "ray", types.SimpleNamespace(is_initialized=lambda: True))
+    assert start_method() == "spawn"                    # a Ray worker's threads
+    monkeypatch.delitem(sys.modules, "ray")
+    monkeypatch.setattr(torch.cuda, "is_initialized", lambda: True)
+    assert start_method() == "spawn"                    # CUDA cannot be used after fork
 
 
 def test_killed_run_resumes_from_its_last_edge(tmp_path):
