@@ -271,3 +271,32 @@ def test_the_warm_start_bench_trains_the_second_edge_both_ways(tmp_path) -> None
     assert all(0.0 <= r["p"] <= 1.0 and r["frames"] > 0 for r in out["rows"])
     with pytest.raises(ValueError, match="no edge start->GOAL in past_refine"):
         compare("past_refine", "start->GOAL", "MID->GOAL", budget=2048)
+
+
+def test_past_refine_fails_from_one_half_of_mid_and_its_split_is_feasible() -> None:
+    """past_refine's failure mode is geometric, not a learning accident: within the 25-step
+    edge horizon the geodesic oracle brings every state of MID's (1,0) half to GOAL and none of
+    its (1,1) half, and it brings every start state into the (1,0) half — the edge PastRefine
+    re-learns (from room (0,1) the way leads through (0,0))."""
+    from autospec.envs.geodesic import greedy_descent
+    from autospec.envs.rooms import in_free_space, layout_tensors, rooms_step
+    from autospec.envs.samplers import RegionSampler
+    from autospec.scenario import load_scenario
+    sc = load_scenario("past_refine")
+    world, graph = sc.world(), sc.graph
+    base = world.make_base_env(1)
+    tables = layout_tensors(base.layout)
+    base.close()
+    step = lambda s, a: rooms_step(s, a, tables)                          # noqa: E731
+    gen = torch.Generator().manual_seed(0)
+    good, dead = Box((10.0, 0.0), (18.0, 8.0)), Box((10.0, 10.0), (18.0, 18.0))
+    goal = graph.vertex("GOAL").region
+    to_goal = geodesic_field(world.free_boxes, goal, EVERYTHING, 0.25, 0.5)
+    h = world.edge_horizon
+    for half, rate in ((good, 1.0), (dead, 0.0)):
+        s0 = RegionSampler(half, 2)(200, gen)
+        s0 = s0[in_free_space(s0, tables)]
+        assert greedy_descent(to_goal, goal, EVERYTHING, step, s0, h).rate == rate
+    starts = world.initial(200, gen)
+    to_good = geodesic_field(world.free_boxes, good, EVERYTHING, 0.25, 0.5)
+    assert greedy_descent(to_good, good, EVERYTHING, step, starts, h).rate == 1.0
