@@ -13,9 +13,8 @@ ahead for an edge the search never asks for costs wall time only: it is not coun
 run's env steps.
 
 Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process. They
-are forked where the platform can (:func:`start_method`): a spawned worker imports torch,
-torchrl and autospec again before its first edge, which took 5.5-6.4 s of every run's wall
-time on the 2-core machine (2 workers; a forked pool is ready in well under a second).
+are forked where the platform can (:func:`start_method`), since a spawned worker imports
+torch, torchrl and autospec again before its first edge.
 """
 
 from __future__ import annotations

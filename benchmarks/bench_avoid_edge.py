@@ -13,8 +13,8 @@ into a dead end in front of it. Variants (PPO ``fast`` preset, 60-step edges, ea
 * ``restarts`` restarts only (no exploring starts);
 * ``bonus``, ``bonus3``  ``fast`` plus the count-based exploration bonus 0.1 / 0.3 over unit
   cells (``explore_bonus``);
-* ``box``      ``fast`` as it was before ``early_stop_trigger``: checks only once the window
-  reaches the target;
+* ``box``      ``fast`` without ``early_stop_trigger``: the early stop is checked only once the
+  training window reaches the target;
 * ``trigger``  ``fast`` as shipped, spelled out (``action_bound = 1``);
 * ``bound11``, ``bound12``  ``fast`` with the policy on ``[-1.1, 1.1]`` / ``[-1.2, 1.2]``;
 * ``norm``     ``fast`` with ``normalize_observations``; ``normscaled`` also ``reward_scale``

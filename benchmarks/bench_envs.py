@@ -13,8 +13,8 @@ For each batch size N (16-rooms layout, uniform random actions):
 
 Prints a table and saves JSON (``--out``, default ``benchmarks/results/envs.json``). Goals at
 N = 8192 on a 2-core machine: >= 20M steps/s bare, >= 1M through the Collector, >= 100x the
-NumPy loop. Timings are the best of ``--repeats`` runs; the machine's load average is recorded
-because other processes on a 2-core box easily halve these numbers.
+NumPy loop. Timings are the best of ``--repeats`` runs; the machine's load average is recorded,
+since other processes on a small machine slow these numbers down.
 """
 
 from __future__ import annotations

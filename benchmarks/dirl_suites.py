@@ -5,10 +5,8 @@
 
 Each (spec, seed, variant) is one real run (``autospec.run``), written to its own folder; the
 script prints a table (mean ± std over seeds) and saves it as JSON and Markdown. Edges get
-60 steps (DiRL used 20 with a longer step; ours move at most one unit and room centres are 10
-apart, so 20 steps cannot cover two rooms, and the detour around R10 in
-``achieve R20 ensuring !R10`` is ~25 units, with refused steps against walls on the way,
-which 40 steps rarely leave room for).
+60 steps instead of DiRL's 20, because a step here moves at most one unit and the detour
+around R10 in ``achieve R20 ensuring !R10`` is about 25 units plus the steps walls refuse.
 """
 
 from __future__ import annotations
