@@ -17,10 +17,13 @@ from autospec.io import read_json  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from autospec.run import RunOutcome
     from autospec.scenario import Scenario
 
-__all__ = ["run_figures", "show_scenario", "compare_runs", "edge_probabilities"]
+__all__ = ["run_figures", "run_figure_set", "show_scenario", "scenario_figure_set",
+           "compare_runs", "comparison_figure_set", "edge_probabilities"]
 
 
 def edge_probabilities(result: dict[str, Any]) -> dict[tuple[str, str], float]:
@@ -71,12 +74,30 @@ def _world_panel(world: Any, scenario: "Scenario", graph: AbstractGraph | None,
                       title=title, **extra)
 
 
+def _save(figures: dict[str, "Figure"], out: Path) -> dict[str, Path]:
+    """Write each figure to ``out/<name>.png``, close it, and return ``{name: path}``."""
+    paths: dict[str, Path] = {}
+    for name, fig in figures.items():
+        paths[name] = out / f"{name}.png"
+        fig.savefig(paths[name], dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    return paths
+
+
 def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
-    """Write the per-run figures into the run folder; return ``{name: path}``."""
+    """Write the per-run figures (:func:`run_figure_set`) into the run folder; return
+    ``{name: path}``."""
+    return _save(run_figure_set(outcome, scenario), outcome.out_dir)
+
+
+def run_figure_set(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, "Figure"]:
+    """The per-run figures, open: ``progress`` (edge estimates, training curves and the
+    end-to-end star over env steps), ``graphs`` (original and refined graph side by side) and,
+    for worlds that draw, ``layout`` (regions and up to 80 end-to-end rollouts)."""
     out = outcome.out_dir
     result = outcome.result
     curves = read_json(out / "curves.json") if (out / "curves.json").exists() else {}
-    paths: dict[str, Path] = {}
+    figures: dict[str, Figure] = {}
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     _progress_axes(ax, result, curves, "AutoSpec" if result["refine"] else "DiRL")
@@ -85,30 +106,24 @@ def run_figures(outcome: "RunOutcome", scenario: "Scenario") -> dict[str, Path]:
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(f"{scenario.name}: edge estimates (dots), training curves, end-to-end (star)")
     ax.legend(loc="lower right")
-    paths["progress"] = out / "progress.png"
-    fig.savefig(paths["progress"], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    figures["progress"] = fig
 
     probs = edge_probabilities(result)
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
     scenario.graph.draw(ax=axes[0], probabilities=probs, title="original graph")
     outcome.graph.draw(ax=axes[1], probabilities=probs, highlight=outcome.path,
                        title="refined graph (chosen path thick)")
-    paths["graphs"] = out / "graphs.png"
-    fig.savefig(paths["graphs"], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    figures["graphs"] = fig
 
     world = scenario.world()
     if world.draw is not None:
         states = outcome.composed.states[:80] if outcome.composed is not None else None
         success = outcome.composed.success[:80] if outcome.composed is not None else None
         mask = outcome.composed.mask[:80] if outcome.composed is not None else None
-        fig = _world_panel(world, scenario, outcome.graph, states, success,
-                           f"{scenario.name}: success {result['success_probability']:.2f}", mask)
-        paths["layout"] = out / "layout.png"
-        fig.savefig(paths["layout"], dpi=110, bbox_inches="tight")
-        plt.close(fig)
-    return paths
+        figures["layout"] = _world_panel(
+            world, scenario, outcome.graph, states, success,
+            f"{scenario.name}: success {result['success_probability']:.2f}", mask)
+    return figures
 
 
 def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
@@ -120,21 +135,29 @@ def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
     yield (f"abstract graph: {len(graph.vertices)} vertices, {len(graph.edges)} edges, "
            f"finals {list(graph.finals)}")
     yield graph.to_mermaid()
-    fig = graph.draw(title=scenario.name)
-    fig.savefig(out / "graph.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    yield f"wrote {out / 'graph.png'}"
+    for path in _save(scenario_figure_set(scenario), out).values():
+        yield f"wrote {path}"
+
+
+def scenario_figure_set(scenario: "Scenario") -> dict[str, "Figure"]:
+    """``graph`` (the abstract graph) and, for worlds that draw, ``layout`` (the regions)."""
+    figures = {"graph": scenario.graph.draw(title=scenario.name)}
     world = scenario.world()
     if world.draw is not None:
-        fig = _world_panel(world, scenario, None, title=scenario.name)
-        fig.savefig(out / "layout.png", dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        yield f"wrote {out / 'layout.png'}"
+        figures["layout"] = _world_panel(world, scenario, None, title=scenario.name)
+    return figures
 
 
 def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
-    """Overlay finished runs: success vs env steps, and a bar chart of end-to-end success."""
+    """Write :func:`comparison_figure_set` of the finished runs in ``dirs`` into ``out``."""
+    figures = comparison_figure_set(dirs)
     out.mkdir(parents=True, exist_ok=True)
+    return list(_save(figures, out).values())
+
+
+def comparison_figure_set(dirs: list[Path]) -> dict[str, "Figure"]:
+    """Overlay finished runs: ``success_vs_steps`` (one colour per run) and ``success_bars``
+    (end-to-end success with its 95% interval, one bar per run)."""
     runs = []
     for d in dirs:
         if not (d / "result.json").exists():
@@ -152,9 +175,7 @@ def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
     ax.set_ylabel("success probability")
     ax.set_ylim(-0.03, 1.03)
     ax.legend(fontsize=7, loc="lower right")
-    p1 = out / "success_vs_steps.png"
-    fig.savefig(p1, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    figures = {"success_vs_steps": fig}
     fig, ax = plt.subplots(figsize=(max(4, 0.9 * len(runs) + 2), 3.5))
     labels = [f"{r['scenario']}\n{r.get('variant') or ('AutoSpec' if r.get('refine') else 'DiRL')}"
               f" s{r['seed']}" for _, r, _ in runs]
@@ -166,10 +187,8 @@ def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
     ax.set_xticks(range(len(runs)), labels, fontsize=7)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("end-to-end success (95% CI)")
-    p2 = out / "success_bars.png"
-    fig.savefig(p2, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return [p1, p2]
+    figures["success_bars"] = fig
+    return figures
 
 
 def _box_edges(lo: Any, hi: Any) -> list[list[tuple[float, float, float]]]:

@@ -32,8 +32,8 @@ def format_summary(result: dict[str, Any], out: Path, figures: dict[str, Path] |
         lines.append("refinements:")
         for r in refs:
             score = "declined" if r.get("score") is None else f"{r['score']:.3f}"
-            mark = "accepted" if r.get("accepted") else ""
-            lines.append(f"  {r['operator']:<5} on {'->'.join(r['edge'])}: {score} {mark}"
+            status = f"{score} accepted" if r.get("accepted") else score
+            lines.append(f"  {r['operator']:<5} on {'->'.join(r['edge'])}: {status}"
                          + (f" ({r['reason']})" if r.get("reason") else ""))
     s = result.get("soundness")
     if s:

@@ -92,10 +92,24 @@ def test_state_dim_check_names_the_place():
         g.check_state_dim(2)
 
 
-def test_draw_writes_a_picture(tmp_path):
+def test_draw_shows_every_vertex_and_edge_and_thickens_the_highlighted_path():
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import FancyArrowPatch
+
     g = compile_graph(sixteen_rooms(3))
-    fig = g.draw(probabilities={e.key: 0.95 for e in g.edges}, highlight=next(iter(g.paths())),
-                 title="16 rooms, spec 3")
-    out = tmp_path / "g.png"
-    fig.savefig(out)
-    assert out.stat().st_size > 5_000
+    path = next(iter(g.paths()))
+    probs = {e.key: (0.95 if i % 2 else 0.0) for i, e in enumerate(g.edges)}
+    fig = g.draw(probabilities=probs, highlight=path, title="16 rooms, spec 3")
+    (ax,) = fig.axes
+    assert ax.get_title() == "16 rooms, spec 3"
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == len(g.edges)
+    assert sum(a.get_linewidth() == 3.0 for a in arrows) == len(path) - 1
+    # an edge known to fail is dashed red, a learned one solid green
+    for e, a in zip(g.edges, arrows):
+        assert (a.get_linestyle() == "--") == (probs[e.key] == 0.0)
+    texts = [t.get_text() for t in ax.texts]
+    assert sorted(t for t in texts if t in ("0.95", "0.00")) == \
+        sorted(f"{p:.2f}" for p in probs.values())
+    assert {v.name for v in g.vertices} <= set(texts)
+    plt.close(fig)
