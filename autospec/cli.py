@@ -154,6 +154,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     root = Path(__file__).resolve().parent.parent
+    if not (root / "benchmarks" / "__init__.py").exists():
+        print("autospec bench: the benchmarks are repo-only (benchmarks/ of a source checkout, "
+              "not in an installed package); run it from a checkout's editable install",
+              file=sys.stderr)
+        return 2
     if str(root) not in sys.path:  # benchmarks/ lives beside the package in a checkout
         sys.path.insert(0, str(root))
     for name in names:
@@ -231,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--no-plots", action="store_true", help="skip the comparison plots")
     sweep.set_defaults(func=_cmd_sweep)
 
-    bench = sub.add_parser("bench", help="speed benchmarks (print a table, save JSON)")
+    bench = sub.add_parser("bench", help="speed benchmarks (print a table, save JSON; repo-only: "
+                                         "needs a source checkout)")
     bench.add_argument("names", nargs="*", help=f"which ones (default all): {list(BENCHMARKS)}")
     bench.set_defaults(func=_cmd_bench)
     return parser

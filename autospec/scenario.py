@@ -40,6 +40,7 @@ Every error names the file, the key and the problem (``SpecError``).
 from __future__ import annotations
 
 import tomllib
+from importlib import resources
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -61,7 +62,7 @@ DEFAULT_SCENARIO = """\
 # The embedded default scenario (``autospec demo``): two branches, MID1 then GOAL or MID2
 # then GOAL, and one room of reach per edge. Every original path has a zero-probability edge,
 # so plain DiRL fails; OrRefine adds MID1 -> MID2' -> GOAL and AutoSpec succeeds (about a
-# minute on two cores). The same task as benchmarks/scenarios/or_refine.toml.
+# minute on two cores). The same task as autospec/scenarios/or_refine.toml.
 name = "demo"
 description = "(achieve MID1; achieve GOAL) or (achieve MID2; achieve GOAL), 9 rooms"
 
@@ -296,8 +297,8 @@ def _reward(table: dict[str, Any], source: str) -> EdgeReward:
 
 
 def scenario_dir() -> Path:
-    """The folder of the shipped scenario files (``benchmarks/scenarios`` of a checkout)."""
-    return Path(__file__).resolve().parent.parent / "benchmarks" / "scenarios"
+    """The folder of the shipped scenario files (package data, ``autospec/scenarios``)."""
+    return Path(str(resources.files("autospec") / "scenarios"))
 
 
 def find_scenario(name_or_path: str) -> Path | None:

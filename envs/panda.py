@@ -441,7 +441,7 @@ def panda_wall_task() -> PandaWallTask:
 
     These are the defaults of arm scenarios; a scenario file may replace the wall
     (``[env] wall``) and START/RED/GREEN (``[regions]``), as the shipped
-    ``benchmarks/scenarios/panda_wall.toml`` does (a side gap in the wall, where plain DiRL
+    ``autospec/scenarios/panda_wall.toml`` does (a side gap in the wall, where plain DiRL
     fails; with this default geometry DiRL already succeeds).
 
     Coordinates (metres, panda-gym world frame; robot base at ``x = -0.6``; the workspace is
