@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Callable
 
+from autospec.tracking import LOGGERS
+
 __all__ = ["main"]
 
 BENCHMARKS: dict[str, str] = {
@@ -42,7 +44,7 @@ def _load(args: argparse.Namespace, command: str):
 def _cmd_run(args: argparse.Namespace) -> int:
     from autospec.report import print_summary
     from autospec.run import RunExistsError
-    from autospec.tracking import make_tracker
+    from autospec.tracking import run_tracker
 
     scenario = _load(args, "run")
     if scenario is None:
@@ -61,10 +63,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")
     out = Path(args.out) if args.out else _default_out(scenario.name, args.seed, variant)
-    tracker = make_tracker(args.logger, out, f"{scenario.name}-{variant}-seed{args.seed}",
-                           {"scenario": scenario.name, "seed": args.seed, "variant": variant,
-                            "search": scenario.search.to_dict(),
-                            "train": scenario.train.to_dict()})
+    tracker = run_tracker(args.logger, out, scenario, variant, args.seed)
     try:
         if args.baseline == "monolithic":
             from autospec.baseline import run_monolithic
@@ -77,12 +76,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             from autospec.run import run_scenario
 
             outcome = run_scenario(scenario, seed=args.seed, refine=refine,
-                                   out_dir=out, resume=args.resume, metrics=tracker.scalar)
-            for a in outcome.result["refinements"]:
-                tracker.event("refine/attempt", a, outcome.result["env_steps"])
+                                   out_dir=out, resume=args.resume, metrics=tracker.scalar,
+                                   events=tracker.event, progress_bar=True)
             figures = run_figures(outcome, scenario)
             result = outcome.result
-        tracker.images(figures)
+        tracker.images(figures, result["env_steps"])
     except RunExistsError as e:
         print(f"autospec run: {e}", file=sys.stderr)
         return 2
@@ -123,7 +121,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,
                             address=args.address, workers=args.workers, out_dir=Path(args.out),
                             resume=args.resume, plots=not args.no_plots,
-                            search_workers=args.search_workers)
+                            search_workers=args.search_workers, logger=args.logger)
     except (ValueError, SpecError, SweepError) as e:
         print(f"autospec sweep: {e}", file=sys.stderr)
         return 2
@@ -172,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="autospec",
         description="Specification-guided RL with automatic SpectRL refinement (AutoSpec).")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="also print TorchRL's INFO lines (quiet by default)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     demo = sub.add_parser("demo", help="run the embedded default scenario end to end")
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run a baseline instead of the graph search")
     run.add_argument("--out", default=None,
                      help="run folder (default runs/<scenario>/<variant>-seed<N>)")
-    run.add_argument("--logger", choices=["csv", "wandb", "none"], default="csv",
+    run.add_argument("--logger", choices=LOGGERS, default="csv",
                      help="experiment tracker (wandb runs offline unless configured)")
     run.add_argument("--resume", action="store_true",
                      help="continue a run in --out from its last learned edge")
@@ -234,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out; finished trials are not rerun")
     sweep.add_argument("--no-plots", action="store_true", help="skip the comparison plots")
+    sweep.add_argument("--logger", choices=LOGGERS, default="csv",
+                       help="each trial's experiment tracker (wandb: one run per trial, "
+                            "grouped by the sweep folder's name; offline unless configured)")
     sweep.set_defaults(func=_cmd_sweep)
 
     bench = sub.add_parser("bench", help="speed benchmarks (print a table, save JSON; repo-only: "
@@ -244,11 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import logging
+    from autospec.progress import set_console_level
 
-    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines drown the progress
     parser = build_parser()
     args = parser.parse_args(argv)
+    set_console_level(args.verbose)
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
     if func is None:
         parser.print_help()

@@ -25,9 +25,11 @@ import torch
 from autospec.composed import ComposedResult, evaluate_composed
 from autospec.io import atomic_write_json, read_json
 from autospec.scenario import Scenario
-from autospec.search import EdgeRecord, Search
+from autospec.progress import SearchProgress
+from autospec.search import EdgeRecord, RefinementAttempt, Search
 from autospec.specs.graph import AbstractGraph
 from autospec.trainers.ppo import PPOLearner
+from autospec.tracking import edge_metrics
 from autospec.trainers.protocol import EdgeLearner
 
 __all__ = ["RunOutcome", "run_scenario", "RunExistsError"]
@@ -75,7 +77,9 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
                  out_dir: str | Path = "runs/run", resume: bool = False,
                  learner: EdgeLearner | None = None,
                  log: Callable[[str], None] = print,
-                 metrics: Callable[[str, float, int], None] | None = None) -> RunOutcome:
+                 metrics: Callable[[str, float, int], None] | None = None,
+                 events: Callable[[str, dict[str, Any], int], None] | None = None,
+                 progress_bar: bool = False) -> RunOutcome:
     """Run the search on ``scenario`` and evaluate the composed policy end to end.
 
     :param refine: AutoSpec (True) or plain DiRL (False); default: the scenario's setting.
@@ -83,7 +87,12 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
     :param resume: continue from the edges already learned in ``out_dir``.
     :param learner: any :class:`~autospec.trainers.protocol.EdgeLearner` (default: PPO with
         the scenario's ``[train]`` settings).
-    :param metrics: ``metrics(name, value, step)`` for an experiment tracker.
+    :param metrics: ``metrics(name, value, step)`` for an experiment tracker (names:
+        :mod:`autospec.tracking`).
+    :param events: ``events(name, payload, step)``: each refinement attempt as it is decided
+        (``refine/attempt``, ``RefinementAttempt.to_dict()``).
+    :param progress_bar: a search-level progress bar (:class:`~autospec.progress.SearchProgress`;
+        log lines where stderr is no terminal).
     """
     out = Path(out_dir)
     if (out / "run.json").exists() and not resume:
@@ -119,18 +128,37 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
                          "edge": [rec.source, rec.target], "p": rec.success_probability})
         if metrics is not None:
             step = s.cache.env_steps
-            metrics("edge/success_probability", rec.success_probability, step)
-            metrics("edge/train_steps", rec.train_steps, step)
+            for name, value, x in edge_metrics(rec, step):
+                metrics(name, value, x)
             metrics("search/env_steps", step, step)
+            metrics("search/edges", len(s.edge_records), step)
+        if bar is not None:
+            bar.edge_done(rec.source, rec.target, rec.success_probability)
         atomic_write_json(out / "curves.json", {"progress": progress, "edges": [
             {"source": r.source, "target": r.target, "key": r.key, "curve": r.curve}
             for r in s.edge_records.values()]})
 
-    search = Search(graph, world, learner, config, seed=seed, cache_dir=out / "edges", log=log,
-                    on_edge=on_edge, world_factory=scenario.world)
+    def on_refinement(attempts: list[RefinementAttempt]) -> None:
+        rows = [a.to_dict() for a in attempts]
+        if events is not None:
+            for row in rows:
+                events("refine/attempt", row, search_ref[0].cache.env_steps)
+        if bar is not None:
+            bar.refined(rows)
+
+    bar = SearchProgress(graph.finals, graph.source, log=log) if progress_bar else None
+    search = Search(graph, world, learner, config, seed=seed, cache_dir=out / "edges",
+                    log=log if bar is None else bar.write, on_edge=on_edge,
+                    world_factory=scenario.world, on_refinement=on_refinement,
+                    on_edge_start=None if bar is None else
+                    (lambda e: bar.edge_started(e.source, e.target)))
     search_ref.append(search)
-    log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}")
-    final = search.run()
+    search.log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}")
+    try:
+        final = search.run()
+    finally:
+        if bar is not None:
+            bar.close()
     atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
 
     composed = None

@@ -148,9 +148,13 @@ class Search:
                  cache_dir: Path | None = None,
                  log: Callable[[str], None] = print,
                  on_edge: Callable[[EdgeRecord], None] | None = None,
-                 world_factory: Callable[[], World] | None = None) -> None:
+                 world_factory: Callable[[], World] | None = None,
+                 on_edge_start: Callable[[Edge], None] | None = None,
+                 on_refinement: Callable[[list[RefinementAttempt]], None] | None = None) -> None:
         """:param world_factory: a picklable recipe of ``world`` (e.g. ``Scenario.world``);
-        needed for ``config.workers > 1``, which otherwise falls back to one process."""
+        needed for ``config.workers > 1``, which otherwise falls back to one process.
+        :param on_edge_start: called with each edge before it is learned (or looked up).
+        :param on_refinement: called with the attempts of each refinement round, decided."""
         graph.check_state_dim(world.state_dim)
         if config.workers < 1:
             raise ValueError(f"SearchConfig.workers must be >= 1, got {config.workers}")
@@ -158,6 +162,7 @@ class Search:
         self.world, self.learner, self.config, self.seed = world, learner, config, seed
         self.log = log
         self.on_edge = on_edge
+        self.on_edge_start, self.on_refinement = on_edge_start, on_refinement
         self.world_factory = world_factory
         self.cache = EdgeCache(world, learner, seed=seed, budget=config.edge_budget,
                                eval_episodes=config.eval_episodes, directory=cache_dir)
@@ -201,6 +206,8 @@ class Search:
     def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
                warm: WarmStart | None) -> EdgeOutcome:
         task = self._task(graph, edge, start, warm)
+        if self.on_edge_start is not None:
+            self.on_edge_start(edge)
         before = self.cache.env_steps
         out = self.cache.get(task)
         if out.key not in self.edge_records:
@@ -250,7 +257,10 @@ class Search:
                 if self.config.refine and out.p < self.config.threshold \
                         and out.key not in self._tried:
                     self._tried.add(out.key)
+                    tried = len(self.refinements)
                     refined = self._refine(graph, e, out, start, parent)
+                    if self.on_refinement is not None:
+                        self.on_refinement(self.refinements[tried:])
                     if refined is not None:
                         return PassResult(graph, None, outcomes, restart_with=refined)
                 if out.evaluation.successes == 0:

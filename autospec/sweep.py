@@ -274,6 +274,9 @@ class TrialTask:
     """``raise`` / ``exit`` from the :data:`FAULT_ENV` hook, else None"""
     search_workers: int = 1
     """processes the trial's search learns edges in (``[search] workers``; same result)"""
+    logger: str = "csv"
+    """the trial's experiment tracker (:data:`autospec.tracking.LOGGERS`; W&B group: the
+    sweep folder's name)"""
 
 
 def finished_result(run_dir: str | os.PathLike, scenario: str, variant: str,
@@ -369,16 +372,30 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
 
         log(f"== attempt {task.attempt} on {base['worker']}"
             f"{' (resuming this folder)' if resume else ''} ==")
-        if task.variant == "monolithic":
-            from autospec.baseline import run_monolithic
+        from autospec.tracking import run_tracker
 
-            result = run_monolithic(scenario, seed=task.seed, out_dir=run_dir, resume=resume,
-                                    log=log)
-        else:
-            from autospec.run import run_scenario
+        tracker = run_tracker(task.logger, run_dir, scenario, task.variant, task.seed,
+                              group=run_dir.parents[1].name)  # run_dir: OUT/<trial_id>
+        try:
+            if task.variant == "monolithic":
+                from autospec.baseline import run_monolithic
 
-            result = run_scenario(scenario, seed=task.seed, refine=task.variant == "autospec",
-                                  out_dir=run_dir, resume=resume, log=log).result
+                result = run_monolithic(scenario, seed=task.seed, out_dir=run_dir,
+                                        resume=resume, log=log, metrics=tracker.scalar)
+            else:
+                from autospec.run import run_scenario
+
+                outcome = run_scenario(scenario, seed=task.seed,
+                                       refine=task.variant == "autospec", out_dir=run_dir,
+                                       resume=resume, log=log, metrics=tracker.scalar,
+                                       events=tracker.event)
+                result = outcome.result
+                if tracker.kind == "wandb":
+                    from autospec.plots import run_figures
+
+                    tracker.images(run_figures(outcome, scenario), result["env_steps"])
+        finally:
+            tracker.close()
         return {**base, "ok": True, "reused": False, "summary": _result_summary(result),
                 "trial_wall_s": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001 - every error of a trial is data, not a crash
@@ -856,7 +873,7 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
               address: str | None = None, workers: int | None = None,
               out_dir: str | os.PathLike = "runs/sweep", resume: bool = False,
               retries: int = 1, plots: bool = True, search_workers: int = 1,
-              log: Callable[[str], None] = print) -> SweepOutcome:
+              logger: str = "csv", log: Callable[[str], None] = print) -> SweepOutcome:
     """Run every (scenario, variant, seed) trial; write the trials' folders and the aggregates.
 
     :param scenarios: scenario file paths, shipped names, or ``default``.
@@ -874,12 +891,18 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
     :param plots: write ``OUT/plots/<scenario>/`` with :func:`autospec.plots.compare_runs`.
     :param search_workers: processes each trial's search learns edges in (see
         ``autospec/pool.py``; the result does not depend on it).
+    :param logger: each trial's experiment tracker: ``csv``, ``wandb`` (one run per trial, group
+        = the name of ``OUT``) or ``none`` (:mod:`autospec.tracking`).
     :param log: progress messages.
     :raises SweepError: bad arguments, Ray missing, ``OUT`` taken or locked.
     :raises autospec.specs.SpecError: a scenario that does not exist or does not parse.
     """
     if search_workers < 1:
         raise SweepError(f"search_workers must be >= 1, got {search_workers}")
+    from autospec.tracking import LOGGERS
+
+    if logger not in LOGGERS:
+        raise SweepError(f"unknown logger {logger!r}; choose from {list(LOGGERS)}")
     seed_list = parse_seeds(seeds) if isinstance(seeds, str) else list(dict.fromkeys(seeds))
     variant_list = parse_variants(variants)
     if not seed_list:
@@ -923,7 +946,7 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
             f"{f', {reused} finished already' if reused else ''} ({backend} backend)")
         if todo:
             _schedule(state, todo, by_name, faults, backend, address, workers, retries, log,
-                      search_workers)
+                      search_workers, logger)
         session["ended"] = _now()
         plot_paths: dict[str, list[Path]] = {}
         if plots:
@@ -948,8 +971,12 @@ def _make_backend(backend: str, address: str | None, workers: int | None, n_todo
 def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, ScenarioRef],
               faults: Mapping[str, _Fault], backend_name: str, address: str | None,
               workers: int | None, retries: int, log: Callable[[str], None],
-              search_workers: int = 1) -> None:
+              search_workers: int = 1, logger: str = "csv") -> None:
     """Submit, collect, retry; save the state after every finished attempt."""
+    from autospec.progress import SweepProgress
+
+    bar = SweepProgress(len(todo), log=log)
+    log = bar.write
     queue: deque[TrialRecord] = deque(todo)
     isolate: deque[TrialRecord] = deque()  # run alone: suspects of a broken process pool
     charged: dict[str, int] = {r.id: 0 for r in todo}  # attempts charged in this session
@@ -967,10 +994,11 @@ def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, Scenari
         mode = fault.mode if fault and (fault.attempts is None or attempt in fault.attempts) \
             else None
         task = TrialTask(refs[rec.scenario], rec.variant, rec.seed, str(state.out / rec.id),
-                         attempt, mode, search_workers)
+                         attempt, mode, search_workers, logger)
         rec.status = "running"
         running[rec.id] = (rec, isolated, _now())
         backend.submit(rec.id, task)
+        bar.update(running=len(running), trial=rec.id)
 
     def charge(rec: TrialRecord, error: str, entry: dict[str, Any]) -> bool:
         """Record a failed attempt; True when the trial gets another one."""
@@ -1039,6 +1067,8 @@ def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, Scenari
                         finished += 1
                     log(f"[{finished}/{total}] {rec.id}: attempt {rec.attempts}: {c.error}"
                         f"{'; retrying' if again else '; giving up'}")
+                bar.update(running=len(running), trial=rec.id, done=rec.status == "done",
+                           failed=rec.status == "failed")
                 state.save()
     except BaseException as e:
         stopped = True
@@ -1052,6 +1082,7 @@ def _schedule(state: _State, todo: list[TrialRecord], refs: Mapping[str, Scenari
         raise
     finally:
         backend.close(abort=stopped)
+        bar.close()
 
 
 def _plots(state: _State, log: Callable[[str], None]) -> dict[str, list[Path]]:

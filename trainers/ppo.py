@@ -329,7 +329,9 @@ def _progress(enabled: bool, total: int):
     if not enabled:
         return None
     from tqdm.auto import tqdm
-    return tqdm(total=total, unit="frames", desc="edge")
+    from autospec.progress import edge_label
+
+    return tqdm(total=total, unit="frames", desc=edge_label(), leave=False)
 
 
 def _report(point: CurvePoint, policy: TensorDictModule, on_batch: OnBatch | None, bar,
