@@ -70,9 +70,9 @@ class SearchProgress:
         if _is_tty(sys.stderr) if tty is None else tty:
             from tqdm.auto import tqdm
 
-            self._bar = tqdm(total=None, desc="search", bar_format="{desc}: {postfix} "
-                                                                   "[{elapsed}]", position=0)
-            self._bar.set_postfix_str(self.status())
+            self._bar = tqdm(total=None, bar_format="{desc} [{elapsed}]", position=0)
+        self._edge = ""
+        self._show()
 
     def write(self, message: str) -> None:
         """Print ``message`` (above the bar on a terminal)."""
@@ -95,9 +95,9 @@ class SearchProgress:
                 f"{path}")
 
     def edge_started(self, source: str, target: str) -> None:
-        _EDGE.set(f"edge {source}->{target}")
-        if self._bar is not None:
-            self._bar.set_description(f"search (edge {source}->{target})")
+        self._edge = f"edge {source}->{target}"
+        _EDGE.set(self._edge)
+        self._show()
 
     def edge_done(self, source: str, target: str, p: float) -> None:
         self.edges += 1
@@ -109,13 +109,21 @@ class SearchProgress:
 
     def refined(self, attempts: Iterable[Mapping[str, Any]]) -> None:
         """One refinement round's attempts (``RefinementAttempt.to_dict()`` rows)."""
+        attempts = list(attempts)
+        if not attempts:                            # the refinement budget was spent
+            return
         self.rounds += 1
         self.refinements += sum(bool(a["accepted"]) for a in attempts)
         self._update()
 
+    def _show(self) -> None:
+        if self._bar is not None:
+            self._bar.set_description_str(f"search{f' ({self._edge})' if self._edge else ''}: "
+                                          f"{self.status()}")
+
     def _update(self) -> None:
         if self._bar is not None:
-            self._bar.set_postfix_str(self.status())
+            self._show()
         else:
             self._log(f"search: {self.status()}")
 
@@ -141,8 +149,9 @@ class SweepProgress:
         if _is_tty(sys.stderr) if tty is None else tty:
             from tqdm.auto import tqdm
 
-            self._bar = tqdm(total=total, desc="sweep", unit="trial")
-            self._bar.set_postfix_str(self.status())
+            self._bar = tqdm(total=total, desc="sweep", unit="trial",
+                             bar_format="{desc} {bar} [{elapsed}]")
+            self._bar.set_description_str(f"sweep: {self.status()}")
 
     def write(self, message: str) -> None:
         """Print ``message`` (above the bar on a terminal)."""
@@ -163,10 +172,9 @@ class SweepProgress:
         self.done += done
         self.failed += failed
         if self._bar is not None:
-            if trial is not None:
-                self._bar.set_description(f"sweep ({trial})")
             self._bar.update(done + failed)
-            self._bar.set_postfix_str(self.status())
+            self._bar.set_description_str(f"sweep{f' ({trial})' if trial else ''}: "
+                                          f"{self.status()}")
         elif done or failed:
             self._log(f"sweep: {self.status()}")
 
