@@ -324,11 +324,11 @@ def _preload() -> None:
 def _init_worker() -> None:
     """Process-pool initializer: one torch thread per worker (the pool supplies parallelism),
     and the imports done before the first trial arrives."""
-    import logging
-
     import torch
 
-    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines drown the progress
+    from autospec.progress import set_console_level
+
+    set_console_level(verbose=False)  # before _preload imports torchrl
     torch.set_num_threads(1)
     with contextlib.suppress(RuntimeError):  # already set in this process
         torch.set_num_interop_threads(1)
@@ -405,11 +405,11 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
 
 def _ray_execute_trial(task: TrialTask) -> dict[str, Any]:
     """:func:`execute_trial` with one torch thread (the body of a Ray task)."""
-    import logging
-
     import torch
 
-    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    from autospec.progress import set_console_level
+
+    set_console_level(verbose=False)
     torch.set_num_threads(1)
     return execute_trial(task)
 
