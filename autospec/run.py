@@ -28,8 +28,8 @@ from autospec.scenario import Scenario
 from autospec.progress import SearchProgress
 from autospec.search import EdgeRecord, RefinementAttempt, Search
 from autospec.specs.graph import AbstractGraph
-from autospec.trainers.ppo import PPOLearner
 from autospec.tracking import edge_metrics
+from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
 
 __all__ = ["RunOutcome", "run_scenario", "RunExistsError"]
@@ -121,6 +121,7 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
     learner = learner if learner is not None else PPOLearner(scenario.train)
     progress: list[dict[str, Any]] = []
     search_ref: list[Search] = []
+    bar = SearchProgress(graph.finals, graph.source, log=log) if progress_bar else None
 
     def on_edge(rec: EdgeRecord) -> None:
         s = search_ref[0]
@@ -146,7 +147,6 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         if bar is not None:
             bar.refined(rows)
 
-    bar = SearchProgress(graph.finals, graph.source, log=log) if progress_bar else None
     search = Search(graph, world, learner, config, seed=seed, cache_dir=out / "edges",
                     log=log if bar is None else bar.write, on_edge=on_edge,
                     world_factory=scenario.world, on_refinement=on_refinement,

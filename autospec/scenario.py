@@ -40,8 +40,8 @@ Every error names the file, the key and the problem (``SpecError``).
 from __future__ import annotations
 
 import tomllib
-from importlib import resources
 from dataclasses import dataclass, field, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 

@@ -114,7 +114,8 @@ class Tracker:
             else:
                 columns, row = ["payload", STEP_METRIC], [json.dumps(payload, default=str), step]
             rows.append(row)
-            extra = {"refine/accepted": sum(r[5] for r in rows)} \
+            accepted = ATTEMPT_COLUMNS.index("accepted")
+            extra = {"refine/accepted": sum(r[accepted] for r in rows)} \
                 if name == "refine/attempt" else {}
             # a table logged again replaces the shown one: log every row so far
             self._wandb_log({name: wandb.Table(columns=columns, data=[list(r) for r in rows]),
@@ -138,8 +139,13 @@ class Tracker:
             self._wandb_log(images, step)
 
     def close(self) -> None:
+        """Finish the run; a W&B run's files are complete when this returns."""
         if self.logger is not None and self.kind == "wandb":
+            import wandb
+
             self.logger.experiment.finish()
+            if wandb.run is None:  # finish() leaves W&B's service writing the run file
+                wandb.teardown()
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -93,6 +93,7 @@ def read_offline_run(root: Path) -> OfflineRun:
     recs = records(path)
     runs = [r.run for r in recs if r.WhichOneof("record_type") == "run"]
     assert runs, f"{path} holds no run record"
+    assert recs[-1].WhichOneof("record_type") == "exit", f"{path} is incomplete (no exit record)"
     out = OfflineRun(path.parent, runs[0])
     for r in recs:
         kind = r.WhichOneof("record_type")
