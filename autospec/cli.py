@@ -243,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
                                          "needs a source checkout)")
     bench.add_argument("names", nargs="*", help=f"which ones (default all): {list(BENCHMARKS)}")
     bench.set_defaults(func=_cmd_bench)
+    for command in sub.choices.values():  # -v after the command too
+        command.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                             help="also print TorchRL's INFO lines (quiet by default)")
     return parser
 
 

@@ -104,3 +104,12 @@ def test_sweep_progress_off_a_terminal_is_one_line_per_finished_trial():
     sweep.write("message")
     assert lines == ["sweep: 1/3 done, 1 running, 0 failed",
                      "sweep: 1/3 done, 0 running, 1 failed", "message"]
+
+
+def test_v_is_accepted_before_and_after_the_command():
+    from autospec.cli import build_parser
+
+    parser = build_parser()
+    assert not parser.parse_args(["run", "x"]).verbose
+    assert parser.parse_args(["-v", "run", "x"]).verbose
+    assert parser.parse_args(["sweep", "x", "--verbose"]).verbose
