@@ -58,17 +58,23 @@ def _path_probability(path: tuple[str, ...] | None, outcomes: dict) -> float:
 
 
 def _soundness(search: Search, composed: ComposedResult | None) -> dict[str, Any]:
-    """Both soundness checks: the containments each accepted refinement rests on (exact LPs or
-    dense sampling), and the final trajectories that satisfy the refined path, re-judged by the
-    original specification."""
-    from autospec.refine.soundness import check_records
+    """Every soundness check of the run: per accepted refinement, the inclusions derived from
+    the graphs before and after it and trajectories built to satisfy its changed paths; the
+    containments each record lists; and the final trajectories that satisfy the refined path,
+    re-judged by the original specification. ``status`` is ``"proved"``, ``"sampled, no
+    counterexample"`` or ``"violated"``."""
+    from autospec.refine.soundness import refinement_soundness
 
-    report = check_records([a.raw for a in search.refinements if a.accepted and a.raw])
+    accepted = [(a.graph, a.raw) for a in search.refinements
+                if a.accepted and a.raw is not None and a.graph is not None]
+    report = refinement_soundness(search.original, accepted, state_dim=search.world.state_dim,
+                                  seed=search.seed)
     checked = composed.path_satisfied if composed else 0
     violations = composed.soundness_violations if composed else 0
-    return {"checked_trajectories": checked, "violations": violations,
-            "containments_ok": bool(report.ok), "containments": report.to_dict(),
-            "ok": bool(report.ok) and violations == 0}
+    status = "violated" if violations else report["status"]
+    return {"status": status, "ok": bool(report["ok"]) and violations == 0,
+            "checked_trajectories": checked, "violations": violations, **{
+                k: v for k, v in report.items() if k not in ("status", "ok")}}
 
 
 def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = None,

@@ -279,6 +279,12 @@ class Box(Region):
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.lo), np.array(self.hi)
 
+    def farthest_corner(self, point: Sequence[float]) -> np.ndarray:
+        """The corner of the box farthest (Euclidean) from ``point`` (over ``dims``)."""
+        p = np.asarray(point, dtype=np.float64)
+        lo, hi = np.array(self.lo), np.array(self.hi)
+        return np.where(np.abs(lo - p) > np.abs(hi - p), lo, hi)
+
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "box", "lo": list(self.lo), "hi": list(self.hi), "dims": list(self.dims)}
 
@@ -407,6 +413,11 @@ class Polytope(Region):
 
     def chebyshev_radius(self) -> float:
         """Radius of the largest inscribed ball (``<= 0`` for an empty polytope)."""
+        return self.chebyshev_centre()[1]
+
+    def chebyshev_centre(self) -> tuple[np.ndarray | None, float]:
+        """Centre and radius of the largest inscribed ball (radius capped at ``1e9``);
+        ``(None, -inf)`` when ``A x <= b`` is infeasible."""
         from scipy.optimize import linprog
 
         A, b = self.A_np, self.b_np
@@ -416,7 +427,30 @@ class Polytope(Region):
         c[-1] = -1.0
         res = linprog(c, A_ub=np.hstack([A, n]), b_ub=b,
                       bounds=[(None, None)] * k + [(None, 1e9)], method="highs")
-        return float(-res.fun) if res.status == 0 else -math.inf
+        if res.status != 0:
+            return None, -math.inf
+        return np.asarray(res.x[:k], dtype=np.float64), float(-res.fun)
+
+    def vertices(self) -> np.ndarray:
+        """The vertices ``[m, len(dims)]`` of a bounded polytope with an interior.
+
+        Raises :class:`SpecError` when the polytope is unbounded or has no interior point
+        (its vertices are then not a finite description of it). One dimension: the two ends
+        of its interval; more: Qhull's half-space intersection around the Chebyshev centre.
+        """
+        lo, hi = self.bounding_box()
+        centre, radius = self.chebyshev_centre()
+        if centre is None or radius <= 0:
+            raise SpecError(f"{self.describe()} has no interior point, so no vertices")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise SpecError(f"{self.describe()} is unbounded (lo={lo.tolist()}, "
+                            f"hi={hi.tolist()}), so its vertices do not describe it")
+        if len(self.dims) == 1:
+            return np.array([[lo[0]], [hi[0]]])
+        from scipy.spatial import HalfspaceIntersection
+
+        halfspaces = np.hstack([self.A_np, -self.b_np[:, None]])
+        return np.asarray(HalfspaceIntersection(halfspaces, centre).intersections)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"kind": "polytope", "A": [list(r) for r in self.A],

@@ -98,28 +98,29 @@ def test_lp_agrees_with_exact_box_containment(inner, outer):
 
 # ---------------------------------------------------------------------- sampling
 def test_sampling_fallback():
-    v = check_containment(Ball([0.5, 0.5], 0.4), UNIT, samples=5000)
-    assert v.holds and v.method == "sampling" and v.samples > 0
-    v = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
-    assert not v.holds and v.method == "sampling"
+    # a box against the outside of a ball: no exact method applies
+    v = check_containment(UNIT, ~Ball([3.0, 3.0], 1.0), samples=5000)
+    assert v.holds and v.method == "sampling" and v.samples > 0 and v.status == "sampled"
+    v = check_containment(UNIT, ~Ball([1.0, 1.0], 0.5), samples=5000)
+    assert not v.holds and v.method == "sampling" and v.status == "refuted"
     x = torch.tensor([v.counterexample], dtype=torch.float64)
-    assert UNIT.contains(x).all() and not Ball([0.5, 0.5], 0.6).contains(x).any()
+    assert UNIT.contains(x).all() and Ball([1.0, 1.0], 0.5).contains(x).all()
     # unbounded inner: the box is closed with outer's bounding box
     v = check_containment(~Ball([0, 0], 1.0), Box([-5, -5], [5, 5]), samples=5000)
     assert not v.holds
     # deterministic by default, and the generator is used
-    a1 = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
-    a2 = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000)
+    a1 = check_containment(UNIT, ~Ball([1.0, 1.0], 0.5), samples=5000)
+    a2 = check_containment(UNIT, ~Ball([1.0, 1.0], 0.5), samples=5000)
     assert a1.counterexample == a2.counterexample
-    b = check_containment(UNIT, Ball([0.5, 0.5], 0.6), samples=5000,
+    b = check_containment(UNIT, ~Ball([1.0, 1.0], 0.5), samples=5000,
                           generator=torch.Generator().manual_seed(1))
     assert not b.holds
 
 
 def test_mixed_outer_intersection_uses_the_weakest_method():
-    v = check_containment(Box([0.3, 0.3], [0.6, 0.6]), UNIT & Ball([0.5, 0.5], 0.3),
+    v = check_containment(Box([0.3, 0.3], [0.6, 0.6]), UNIT & ~Ball([0.9, 0.9], 0.05),
                           samples=4000)
-    assert v.holds and v.method == "sampling"
+    assert v.holds and v.method == "sampling" and v.status == "sampled"
     assert "each part of outer" in v.detail
 
 

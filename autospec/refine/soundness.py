@@ -1,312 +1,41 @@
-"""Soundness checks for refinements (Theorem 1 of the AutoSpec paper).
+"""Soundness checks for refinements (Theorem 1 of the AutoSpec paper: ``ζ ⊨ G_r ⇒ ζ ⊨ G``).
 
-Every refinement operator records the set inclusions its soundness rests on
-(:class:`~autospec.refine.records.Containment`): a new target inside the old one, a new safety
-region inside the old one, a waypoint inside the edge's safety, a restricted source region
-inside the original. :func:`check_containment` decides one inclusion ``inner ⊆ outer`` (sets
-of states with ``robustness > 0``) by the cheapest method that applies:
+Three checks, from the most trusting to the least:
 
-1. **structural** — read off the region terms: ``inner == outer``; ``outer`` is
-   :data:`EVERYTHING` or ``inner`` :data:`NOTHING`; ``inner`` an :class:`Intersection` with a
-   part that is structurally inside ``outer`` (in particular ``outer`` itself, or all of
-   ``outer``'s parts); ``outer`` a :class:`Union` with a part containing ``inner``; ``inner``
-   a ``Union`` of parts each inside ``outer``. :class:`Named` wrappers are transparent.
-   Always exact (each rule is a set identity under ``contains = robustness > 0``).
-2. **lp** — EXACT for a convex ``inner`` (Box / Polytope / Halfspace / Intersection of these)
-   against a linear ``outer`` (Box / Polytope / Halfspace): ``inner`` is the open polytope
-   ``{A x < b}``; it lies in the open half-space ``{a x < β}`` iff ``max a·x`` over its closure
-   is ``<= β`` (an open convex set never attains the supremum of a linear function). One
-   HiGHS linear program per facet of ``outer`` (``scipy.optimize.linprog``), after a
-   Chebyshev-ball LP that detects an empty ``inner`` (then the inclusion holds vacuously).
-   An ``outer`` Intersection is checked part by part and an ``inner`` Union part by part.
-3. **sampling** — otherwise: uniform points in a box around ``inner`` (its bounding box,
-   unbounded sides closed by ``outer``'s bounding box or ``±sampling_extent``), tested against
-   both regions. Reports the number of points and the first counter-example; a pass is
-   evidence, not proof.
+* :func:`check_records` — the inclusions each operator lists about itself
+  (:class:`~autospec.refine.records.Containment`), each decided by
+  :func:`~autospec.refine.containment.check_containment` (exact where geometry allows,
+  sampled otherwise);
+* :func:`~autospec.refine.mapping.check_graphs` — the inclusions Theorem 1 needs, derived from
+  the original and the refined graph alone, whatever the record says;
+* :func:`built_trajectories` — trajectories constructed to satisfy each changed path of the
+  refined graph (points in every refined target, steps inside every refined safety region),
+  judged against the original graph by :mod:`autospec.specs.semantics`; and
+  :func:`trajectory_soundness` on any given trajectories (e.g. the final evaluation's).
 
-:func:`check_records` runs every containment of a sequence of refinement records and returns a
-JSON-ready :class:`SoundnessReport`. :func:`trajectory_soundness` is the end-to-end check of
-Theorem 1 on trajectories: those satisfying the refined graph but not the original (must be 0).
+Every verdict says whether it was ``"proved"`` or only ``"sampled"``;
+:func:`~autospec.refine.mapping.combined_status` folds them into one flag.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Literal
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import torch
 
 from autospec.specs.graph import AbstractGraph
-from autospec.specs.regions import (Box, Everything, Intersection, Named, Nothing, Polytope,
-                                    Region, Union)
+from autospec.specs.regions import Intersection, Region
 from autospec.specs.semantics import graph_satisfies
 
+from .containment import ContainmentVerdict, check_containment
+from .mapping import GraphCheck, check_graphs, combined_status
 from .records import RefinedGraph, RefinementRecord
 
 __all__ = ["ContainmentVerdict", "check_containment", "SoundnessReport", "check_records",
-           "TrajectoryCheck", "trajectory_soundness"]
-
-Method = Literal["structural", "lp", "sampling"]
-_RANK = {"structural": 0, "lp": 1, "sampling": 2}
-
-
-@dataclass(frozen=True)
-class ContainmentVerdict:
-    """The outcome of :func:`check_containment`."""
-
-    holds: bool
-    """``inner ⊆ outer`` (for ``"sampling"``: no counter-example was found)"""
-    method: Method
-    """``"structural"`` and ``"lp"`` are exact; ``"sampling"`` is evidence only"""
-    detail: str
-    """how it was decided (the rule, the LP slack, the number of points ...)"""
-    counterexample: tuple[float, ...] | None = None
-    """a state (over dims ``0..max dim``) in ``inner`` but not in ``outer``, if one was found"""
-    samples: int = 0
-    """points of ``inner`` tested (sampling only)"""
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"holds": self.holds, "method": self.method, "detail": self.detail,
-                "counterexample": None if self.counterexample is None
-                else list(self.counterexample), "samples": self.samples}
-
-
-# ---------------------------------------------------------------------- structural
-def _strip(r: Region) -> Region:
-    """Remove :class:`Named` wrappers (they do not change the set)."""
-    while isinstance(r, Named):
-        r = r.region
-    return r
-
-
-def _parts(r: Region, kind: type) -> tuple[Region, ...]:
-    r = _strip(r)
-    return tuple(_strip(p) for p in r.parts) if isinstance(r, kind) else (r,)
-
-
-def _structural(inner: Region, outer: Region, depth: int = 0) -> str | None:
-    """The rule proving ``inner ⊆ outer`` from the terms alone, or ``None``."""
-    inner, outer = _strip(inner), _strip(outer)
-    if depth > 32:
-        return None
-    if inner == outer:
-        return "inner == outer"
-    if isinstance(outer, Everything):
-        return "outer is EVERYTHING"
-    if isinstance(inner, Nothing):
-        return "inner is NOTHING"
-    if isinstance(outer, Intersection):  # inside every part of outer
-        inner_parts = _parts(inner, Intersection)
-        if all(p in inner_parts for p in _parts(outer, Intersection)):
-            return "every part of outer is a part of inner"
-        rules = [_structural(inner, p, depth + 1) for p in outer.parts]
-        if all(rules):
-            return "inner is inside every part of outer"
-    if isinstance(inner, Intersection):  # some part of inner is inside outer
-        for p in inner.parts:
-            if _strip(p) == outer:
-                return "outer is a part of inner (an intersection)"
-        for p in inner.parts:
-            rule = _structural(p, outer, depth + 1)
-            if rule:
-                return f"a part of inner is inside outer ({rule})"
-    if isinstance(outer, Union):
-        for p in outer.parts:
-            rule = _structural(inner, p, depth + 1)
-            if rule:
-                return f"inner is inside a part of outer ({rule})"
-    if isinstance(inner, Union):
-        rules = [_structural(p, outer, depth + 1) for p in inner.parts]
-        if all(rules):
-            return "every part of inner (a union) is inside outer"
-    return None
-
-
-# ---------------------------------------------------------------------- linear programs
-def _linear_rows(r: Region) -> list[tuple[np.ndarray, float, tuple[int, ...]]] | None:
-    """``[(a, beta, dims)]`` with ``r = {a·x[dims] < beta for all rows}``, or None if ``r`` is
-    not an intersection of boxes/polytopes."""
-    r = _strip(r)
-    if isinstance(r, Everything):
-        return []
-    if isinstance(r, Box):
-        rows = []
-        for j, d in enumerate(r.dims):
-            rows.append((np.array([1.0]), r.hi[j], (d,)))
-            rows.append((np.array([-1.0]), -r.lo[j], (d,)))
-        return rows
-    if isinstance(r, Polytope):
-        return [(np.asarray(a, dtype=np.float64), float(beta), r.dims)
-                for a, beta in zip(r.A, r.b, strict=True)]
-    if isinstance(r, Intersection):
-        out: list[tuple[np.ndarray, float, tuple[int, ...]]] = []
-        for p in r.parts:
-            rows = _linear_rows(p)
-            if rows is None:
-                return None
-            out.extend(rows)
-        return out
-    return None
-
-
-def _dense(rows: list[tuple[np.ndarray, float, tuple[int, ...]]],
-           pos: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    A = np.zeros((len(rows), len(pos)))
-    b = np.zeros(len(rows))
-    for i, (a, beta, dims) in enumerate(rows):
-        for coef, d in zip(a, dims, strict=True):
-            A[i, pos[d]] += coef
-        b[i] = beta
-    return A, b
-
-
-def _full_state(x: np.ndarray, dims: list[int]) -> tuple[float, ...]:
-    width = (max(dims) + 1) if dims else 0
-    full = np.zeros(width)
-    full[dims] = x
-    return tuple(float(v) for v in full)
-
-
-def _lp_check(inner_rows: list, outer_rows: list, tol: float) -> ContainmentVerdict:
-    from scipy.optimize import linprog
-
-    dims = sorted({d for _, _, ds in inner_rows + outer_rows for d in ds})
-    pos = {d: i for i, d in enumerate(dims)}
-    A, b = _dense(inner_rows, pos)
-    k = len(dims)
-    free = [(None, None)] * k
-    if len(inner_rows):
-        # Chebyshev ball: the open polytope is empty iff the largest inscribed radius is <= 0
-        norms = np.linalg.norm(A, axis=1, keepdims=True)
-        c = np.zeros(k + 1)
-        c[-1] = -1.0
-        res = linprog(c, A_ub=np.hstack([A, norms]), b_ub=b, bounds=free + [(None, 1.0)],
-                      method="highs")
-        if res.status == 2 or (res.status == 0 and -res.fun <= 0.0):
-            return ContainmentVerdict(True, "lp", "inner is empty (no interior point: "
-                                      "Chebyshev radius <= 0), so the inclusion holds "
-                                      "vacuously")
-    Ao, bo = _dense(outer_rows, pos)
-    worst = -math.inf
-    for i in range(len(outer_rows)):
-        res = linprog(-Ao[i], A_ub=A if len(inner_rows) else None,
-                      b_ub=b if len(inner_rows) else None, bounds=free, method="highs")
-        if res.status == 3:
-            return ContainmentVerdict(False, "lp", f"inner is unbounded in the direction of "
-                                      f"facet {i} of outer ({Ao[i].tolist()} . x <= {bo[i]})")
-        if res.status != 0:
-            raise RuntimeError(f"check_containment: HiGHS failed on facet {i}: {res.message}")
-        value = -float(res.fun)
-        scale = max(1.0, abs(bo[i]), float(np.abs(Ao[i]).sum()))
-        slack = (value - bo[i]) / scale
-        worst = max(worst, slack)
-        if value > bo[i] + tol * scale:
-            return ContainmentVerdict(
-                False, "lp", f"facet {i} of outer is violated inside inner: max "
-                f"{Ao[i].tolist()} . x = {value:.6g} > {bo[i]:.6g}",
-                counterexample=_full_state(np.asarray(res.x), dims))
-    return ContainmentVerdict(True, "lp", f"all {len(outer_rows)} facet(s) of outer hold on "
-                              f"inner (largest relative LP slack {worst:.3g} <= {tol:g})")
-
-
-# ---------------------------------------------------------------------- sampling
-def _sampling_check(inner: Region, outer: Region, samples: int,
-                    generator: torch.Generator | None, extent: float) -> ContainmentVerdict:
-    dims = sorted(set(inner.dims) | set(outer.dims))
-    if not dims:  # both constant regions, e.g. EVERYTHING vs NOTHING
-        x = torch.zeros(1, 1, dtype=torch.float64)
-        ok = bool(outer.contains(x).all()) or not bool(inner.contains(x).any())
-        return ContainmentVerdict(ok, "sampling", "constant regions compared on one state",
-                                  None if ok else (0.0,), 1)
-    pos = {d: i for i, d in enumerate(dims)}
-    lo, hi = np.full(len(dims), -np.inf), np.full(len(dims), np.inf)
-    for region, fill in ((inner, True), (outer, False)):
-        rlo, rhi = region.bounding_box()
-        for j, d in enumerate(region.dims):
-            i = pos[d]
-            if fill:
-                lo[i], hi[i] = rlo[j], rhi[j]
-            else:  # close unbounded sides of inner with outer's box, slightly enlarged
-                pad = 0.1 * (rhi[j] - rlo[j]) + 1.0 if np.isfinite(rhi[j] - rlo[j]) else 0.0
-                if not np.isfinite(lo[i]) and np.isfinite(rlo[j]):
-                    lo[i] = rlo[j] - pad
-                if not np.isfinite(hi[i]) and np.isfinite(rhi[j]):
-                    hi[i] = rhi[j] + pad
-    lo = np.where(np.isfinite(lo), lo, -extent)
-    hi = np.where(np.isfinite(hi), hi, extent)
-    if np.any(hi < lo):
-        return ContainmentVerdict(True, "sampling", "inner's bounding box is empty, so inner "
-                                  "is empty", None, 0)
-    gen = generator if generator is not None else torch.Generator().manual_seed(0)
-    width = max(dims) + 1
-    idx = torch.tensor(dims, dtype=torch.long)
-    lo_t, span = torch.as_tensor(lo), torch.as_tensor(hi - lo)
-    tested, drawn = 0, 0
-    while drawn < samples:
-        m = min(samples - drawn, 65536)
-        pts = lo_t + torch.rand(m, len(dims), generator=gen, dtype=torch.float64) * span
-        full = torch.zeros(m, width, dtype=torch.float64)
-        full[:, idx] = pts
-        inside = inner.contains(full)
-        bad = inside & ~outer.contains(full)
-        tested += int(inside.sum())
-        drawn += m
-        if bool(bad.any()):
-            x = full[bad.nonzero()[0, 0]]
-            return ContainmentVerdict(False, "sampling", f"counter-example found among "
-                                      f"{drawn} uniform points of the box lo={lo.tolist()} "
-                                      f"hi={hi.tolist()}",
-                                      tuple(float(v) for v in x), tested)
-    note = "" if tested else " (none of them fell inside inner: inconclusive, inner may be " \
-                             "empty or very thin)"
-    return ContainmentVerdict(True, "sampling", f"no counter-example: {tested} of {drawn} "
-                              f"uniform points of the box lo={lo.tolist()} hi={hi.tolist()} "
-                              f"were in inner, all also in outer{note}", None, tested)
-
-
-# ---------------------------------------------------------------------- entry point
-def _combine(verdicts: list[ContainmentVerdict], what: str) -> ContainmentVerdict:
-    bad = next((v for v in verdicts if not v.holds), None)
-    method = max((v.method for v in verdicts), key=_RANK.__getitem__)
-    if bad is not None:
-        return ContainmentVerdict(False, bad.method, f"{what}: {bad.detail}", bad.counterexample,
-                                  bad.samples)
-    return ContainmentVerdict(True, method, f"{what}: " + "; ".join(v.detail for v in verdicts),
-                              None, sum(v.samples for v in verdicts))
-
-
-def check_containment(inner: Region, outer: Region, *, samples: int = 20000,
-                      generator: torch.Generator | None = None, tol: float = 1e-9,
-                      sampling_extent: float = 1e3) -> ContainmentVerdict:
-    """Decide ``inner ⊆ outer`` (see the module docstring for the three methods).
-
-    :param samples: uniform points drawn when neither structure nor an LP decides.
-    :param generator: randomness of the sampling (default: a generator seeded with 0).
-    :param tol: relative LP tolerance (a facet value may exceed its bound by ``tol * scale``).
-    :param sampling_extent: half-width used for sides of the sampling box that neither
-        region bounds.
-    """
-    if not isinstance(inner, Region) or not isinstance(outer, Region):
-        raise TypeError(f"check_containment needs two Regions, got {type(inner).__name__} and "
-                        f"{type(outer).__name__}")
-    rule = _structural(inner, outer)
-    if rule:
-        return ContainmentVerdict(True, "structural", rule)
-    inner_s, outer_s = _strip(inner), _strip(outer)
-    if isinstance(outer_s, Intersection):
-        return _combine([check_containment(inner_s, p, samples=samples, generator=generator,
-                                           tol=tol, sampling_extent=sampling_extent)
-                         for p in outer_s.parts], "each part of outer")
-    if isinstance(inner_s, Union):
-        return _combine([check_containment(p, outer_s, samples=samples, generator=generator,
-                                           tol=tol, sampling_extent=sampling_extent)
-                         for p in inner_s.parts], "each part of inner")
-    inner_rows, outer_rows = _linear_rows(inner_s), _linear_rows(outer_s)
-    if inner_rows is not None and outer_rows is not None:
-        return _lp_check(inner_rows, outer_rows, tol)
-    return _sampling_check(inner_s, outer_s, int(samples), generator, float(sampling_extent))
+           "TrajectoryCheck", "trajectory_soundness", "GraphCheck", "check_graphs",
+           "combined_status", "BuiltCheck", "built_trajectories", "refinement_soundness"]
 
 
 # ---------------------------------------------------------------------- reports
@@ -327,13 +56,20 @@ class SoundnessReport:
     def failures(self) -> tuple[dict[str, Any], ...]:
         return tuple(c for c in self.checks if not c["verdict"]["holds"])
 
+    @property
+    def status(self) -> str:
+        """``"proved"``, ``"sampled, no counterexample"`` or ``"violated"``."""
+        return combined_status([c["verdict"]["status"] for c in self.checks])
+
     def to_dict(self) -> dict[str, Any]:
         methods: dict[str, int] = {}
+        statuses: dict[str, int] = {}
         for c in self.checks:
             methods[c["verdict"]["method"]] = methods.get(c["verdict"]["method"], 0) + 1
-        return {"ok": self.ok, "records": self.records, "declined": self.declined,
-                "containments": len(self.checks), "methods": methods,
-                "checks": list(self.checks)}
+            statuses[c["verdict"]["status"]] = statuses.get(c["verdict"]["status"], 0) + 1
+        return {"ok": self.ok, "status": self.status, "records": self.records,
+                "declined": self.declined, "containments": len(self.checks),
+                "methods": methods, "statuses": statuses, "checks": list(self.checks)}
 
 
 def check_records(records: Iterable[RefinementRecord | RefinedGraph], *, samples: int = 20000,
@@ -404,3 +140,177 @@ def trajectory_soundness(original: AbstractGraph, refined: AbstractGraph,
     bad = sat_r & ~sat_o
     return TrajectoryCheck(int(states.shape[0]), int(sat_r.sum()), int(sat_o.sum()),
                            int(bad.sum()), tuple(int(i) for i in bad.nonzero().flatten()[:20]))
+
+
+# ---------------------------------------------------------------------- built trajectories
+@dataclass(frozen=True)
+class BuiltCheck:
+    """Theorem 1 on trajectories built to satisfy the changed paths of a refined graph."""
+
+    paths: int
+    """refined paths with a changed element that trajectories were built for"""
+    built: int
+    """trajectories built that satisfy the refined graph (checked by the judge)"""
+    original_satisfied: int
+    """of those, the ones that satisfy the original graph"""
+    violations: int
+    """built trajectories that do not satisfy the original graph (must be 0)"""
+    unbuildable: tuple[dict[str, Any], ...]
+    """paths where some refined region yielded no sample (too thin, or empty), and why"""
+    counterexample: tuple[str, ...] | None = None
+    """a refined path with a violating trajectory, if any"""
+
+    @property
+    def ok(self) -> bool:
+        return self.violations == 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"paths": self.paths, "trajectories_built": self.built,
+                "original_satisfied": self.original_satisfied, "violations": self.violations,
+                "unbuildable_paths": list(self.unbuildable),
+                "counterexample_path": None if self.counterexample is None
+                else list(self.counterexample)}
+
+
+def _world_box(graphs: Iterable[AbstractGraph], state_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """A box over all ``state_dim`` dims holding every bounded region of ``graphs``, padded
+    (dims no bounded region constrains get ``[-1, 1]``)."""
+    lo, hi = np.full(state_dim, np.inf), np.full(state_dim, -np.inf)
+    for g in graphs:
+        for region in g.regions():
+            rlo, rhi = region.bounding_box()
+            for j, d in enumerate(region.dims):
+                if np.isfinite(rlo[j]) and np.isfinite(rhi[j]) and rlo[j] <= rhi[j]:
+                    lo[d], hi[d] = min(lo[d], rlo[j]), max(hi[d], rhi[j])
+    unset = ~(np.isfinite(lo) & np.isfinite(hi))
+    lo[unset], hi[unset] = -1.0, 1.0
+    pad = 0.1 * (hi - lo) + 0.5
+    return lo - pad, hi + pad
+
+
+def _points_in(region: Region, n: int, box: tuple[np.ndarray, np.ndarray],
+               gen: torch.Generator, max_draws: int) -> torch.Tensor:
+    """Up to ``n`` full states in ``region``, uniform in its bounding box clipped to ``box``."""
+    lo, hi = box[0].copy(), box[1].copy()
+    rlo, rhi = region.bounding_box()
+    for j, d in enumerate(region.dims):
+        lo[d], hi[d] = max(lo[d], rlo[j]), min(hi[d], rhi[j])
+    if np.any(hi < lo):
+        return torch.zeros(0, len(lo), dtype=torch.float64)
+    lo_t, span = torch.as_tensor(lo), torch.as_tensor(hi - lo)
+    got: list[torch.Tensor] = []
+    count = drawn = 0
+    while count < n and drawn < max_draws:
+        m = min(max(8 * n, 4096), max_draws - drawn)
+        pts = lo_t + torch.rand(m, len(lo), generator=gen, dtype=torch.float64) * span
+        keep = pts[region.contains(pts)]
+        got.append(keep)
+        count += keep.shape[0]
+        drawn += m
+    return torch.cat(got)[:n]
+
+
+def _changed(original: AbstractGraph, refined: AbstractGraph, path: tuple[str, ...]) -> bool:
+    names = {v.name: v.region for v in original.vertices}
+    safeties = {e.key: e.safety for e in original.edges}
+    return (any(names.get(v) != refined.vertex(v).region for v in path)
+            or any(safeties.get(k) != refined.edge(*k).safety for k in zip(path, path[1:])))
+
+
+def built_trajectories(original: AbstractGraph, refined: AbstractGraph, *,
+                       state_dim: int | None = None, per_path: int = 32, steps: int = 2,
+                       max_paths: int = 64, generator: torch.Generator | None = None,
+                       max_draws: int = 200_000) -> BuiltCheck:
+    """Build trajectories that satisfy the refined graph and judge them by the original.
+
+    For each source-to-final path of ``refined`` with a vertex or edge that differs from
+    ``original`` (at most ``max_paths``), ``per_path`` trajectories: at each vertex ``u_j`` a
+    state drawn from ``β(u_j) ∩ β(e_j) ∩ β(e_{j+1})``, and between consecutive vertices
+    ``steps`` states drawn from the edge's safety ``β(e_j)``. The refined graph's judge must
+    accept each (those it rejects are not counted as built); every built one that the original
+    graph rejects is a violation of Theorem 1.
+    """
+    if steps < 1 or per_path < 1:
+        raise ValueError(f"built_trajectories needs steps >= 1 and per_path >= 1, got {steps} "
+                         f"and {per_path}")
+    gen = generator if generator is not None else torch.Generator().manual_seed(0)
+    need = max([g_.vertex(v.name).region.state_dim_required for g_ in (original, refined)
+                for v in g_.vertices] + [e.safety.state_dim_required
+                                         for g_ in (original, refined) for e in g_.edges] + [1])
+    dim = max(need, state_dim or 0)
+    box = _world_box((original, refined), dim)
+    paths = built = orig_ok = bad = 0
+    unbuildable: list[dict[str, Any]] = []
+    witness: tuple[str, ...] | None = None
+    for path in refined.paths():
+        if paths >= max_paths:
+            break
+        if not _changed(original, refined, path):
+            continue
+        paths += 1
+        edges = [refined.edge(a, b) for a, b in zip(path, path[1:])]
+        pieces: list[torch.Tensor] = []
+        for j, name in enumerate(path):
+            parts = [refined.vertex(name).region] + [edges[k].safety for k in (j - 1, j)
+                                                     if 0 <= k < len(edges)]
+            pieces.append(_points_in(Intersection.of(*parts), per_path, box, gen, max_draws))
+            if j < len(edges) and steps > 0:
+                pieces.append(_points_in(edges[j].safety, per_path * steps, box, gen, max_draws))
+        counts = [p.shape[0] for p in pieces]
+        m = min(counts[0::2] + [c // steps for c in counts[1::2]])
+        if m == 0:
+            unbuildable.append({"path": list(path), "why": "a refined region (a target within "
+                                "its safeties, or a safety set) gave no sample inside the "
+                                "world box: empty or too thin"})
+            continue
+        cols = [p[:m * steps].reshape(m, steps, dim) if k % 2 else p[:m, None]
+                for k, p in enumerate(pieces)]
+        traj = torch.cat(cols, dim=1)
+        sat_r = graph_satisfies(refined, traj, path=path)
+        sat_o = graph_satisfies(original, traj)
+        built += int(sat_r.sum())
+        orig_ok += int((sat_r & sat_o).sum())
+        worse = int((sat_r & ~sat_o).sum())
+        bad += worse
+        if worse and witness is None:
+            witness = path
+    return BuiltCheck(paths, built, orig_ok, bad, tuple(unbuildable), witness)
+
+
+# ---------------------------------------------------------------------- a run's soundness
+def refinement_soundness(original: AbstractGraph,
+                         accepted: Sequence[tuple[AbstractGraph, RefinementRecord]], *,
+                         state_dim: int | None = None, seed: int = 0,
+                         samples: int = 20000) -> dict[str, Any]:
+    """Every check of a run's accepted refinements, applied in order to ``original``.
+
+    ``accepted`` holds ``(refined graph, record)`` per accepted refinement, each graph a
+    refinement of the one before. Per refinement: the graph check of (previous, refined) and
+    trajectories built for its changed paths; overall: the records' own containments and the
+    graph check of (original, last refined graph). ``status`` folds every verdict:
+    ``"proved"``, ``"sampled, no counterexample"`` or ``"violated"``.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    per: list[dict[str, Any]] = []
+    before = original
+    statuses: list[str] = []
+    for graph, record in accepted:
+        gc = check_graphs(before, graph, samples=samples, generator=gen)
+        bt = built_trajectories(before, graph, state_dim=state_dim, generator=gen)
+        statuses += [gc.status, "proved" if bt.ok else "violated"]
+        per.append({"operator": record.operator, "edge": list(record.edge),
+                    "ok": gc.ok and bt.ok, "graph_check": gc.to_dict(paths=False),
+                    "built_trajectories": bt.to_dict()})
+        before = graph
+    records = check_records([rec for _, rec in accepted], samples=samples, generator=gen)
+    overall = check_graphs(original, before, samples=samples, generator=gen) if accepted else None
+    statuses.append(records.status)
+    if overall is not None:
+        statuses.append(overall.status)
+    return {"status": combined_status(statuses),
+            "ok": records.ok and all(p["ok"] for p in per) and (overall is None or overall.ok),
+            "containments_ok": records.ok, "containments": records.to_dict(),
+            "graph_check": None if overall is None else overall.to_dict(),
+            "refinements": per,
+            "built_trajectories": sum(p["built_trajectories"]["trajectories_built"] for p in per),
+            "built_violations": sum(p["built_trajectories"]["violations"] for p in per)}
