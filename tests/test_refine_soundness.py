@@ -9,9 +9,10 @@ from hypothesis import strategies as st
 
 from autospec.refine import (OPERATORS, Containment, RefinementRecord, Rollouts,
                              check_containment, check_records, trajectory_soundness)
+from autospec.refine.soundness import built_trajectories, check_graphs, refinement_soundness
 from autospec.specs import (EVERYTHING, NOTHING, Ball, Box, Halfspace, Intersection,
                             convex_hull)
-from autospec.specs.graph import AbstractGraph, compile_graph
+from autospec.specs.graph import AbstractGraph, Edge, compile_graph
 from autospec.specs.semantics import graph_satisfies, spec_satisfies
 from autospec.specs.spec import Choose, Ensuring, Seq
 
@@ -259,6 +260,12 @@ def test_theorem1_every_operator_refines(case):
         assert not (sat_r & ~sat_spec).any(), f"{name} does not refine the spec"
         report = check_records([res.record])
         assert report.ok, (name, report.failures)
+        # the graphs alone, whatever the record says
+        mapped = check_graphs(graph, res.graph, samples=4000, generator=g)
+        assert mapped.ok and mapped.status != "violated", (name, mapped.unmapped)
+        built = built_trajectories(graph, res.graph, per_path=4, max_paths=4, generator=g,
+                                   max_draws=2048)
+        assert built.ok, (name, built.to_dict())
         # retrain edges exist and each source is the refined edge's source's side or earlier
         edges = {e.key for e in res.graph.edges}
         assert set(res.retrain) <= edges and set(res.local_path) <= edges
@@ -302,3 +309,89 @@ def test_theorem1_on_the_operators_own_successes():
         total += int(sat_r.sum())
         assert not (sat_r & ~spec_satisfies(spec, full)).any(), name
     assert total > 0
+
+
+# ---------------------------------------------------------------------- the graphs alone
+def two_stage():
+    """``start -> A -> B`` with two unit boxes."""
+    from autospec.specs.spec import ev, seq
+    A, B = Box([0, 0], [1, 1]).named("A"), Box([2, 0], [3, 1]).named("B")
+    return compile_graph(seq(ev(A), ev(B))), A, B
+
+
+def test_a_record_listing_only_old_in_old_passes_the_record_check_but_not_the_graph_check():
+    graph, _, B = two_stage()
+    larger = Box([2, 0], [4, 2])  # the "tightened" target is larger than the old one
+    refined = graph.with_vertex_region("B", larger)
+    record = RefinementRecord("reach", ("A", "B"), containments=(
+        Containment(B, B, "new target of B ⊆ old target"),))
+    assert check_records([record]).ok  # the record check trusts what the record lists
+    mapped = check_graphs(graph, refined)
+    assert not mapped.ok and mapped.status == "violated"
+    assert [u["element"] for u in mapped.unmapped] == ["edge A->B", "vertex B"]
+    assert any("region of B ⊄ region of B" in w for w in mapped.unmapped[0]["why"])
+    # and trajectories built to satisfy the refined graph break the original
+    built = built_trajectories(graph, refined, per_path=64)
+    assert built.built == 64 and built.violations > 0
+    assert built.counterexample == ("start", "A", "B")
+    rep = refinement_soundness(graph, [(refined, record)])
+    assert rep["containments_ok"] and not rep["ok"] and rep["status"] == "violated"
+    json.dumps(rep)
+
+
+def test_a_refined_edge_that_skips_a_stage_maps_to_nothing():
+    graph, _, _ = two_stage()
+    refined = graph.with_edge(Edge("start", "B"))
+    mapped = check_graphs(graph, refined)
+    assert not mapped.ok
+    assert [u["element"] for u in mapped.unmapped] == ["edge start->B"]
+    good = [p for p in mapped.paths if p["mapped"]]
+    assert [p["vertices"] for p in good] == [["start", "A", "B"]]
+
+
+def test_the_graph_check_names_what_each_refined_element_stands_for():
+    from autospec.specs.spec import alw, ev, seq
+    A, C = Box([0, 0], [1, 1]).named("A"), Box([0, 3], [1, 4]).named("C")
+    G, lava = Box([3, 0], [4, 4]).named("G"), Box([1.8, 1.8], [2.2, 4]).named("LAVA")
+    graph = compile_graph(alw(seq(Choose(ev(A), ev(C)), ev(G)), ~lava))
+    g = torch.Generator().manual_seed(0)
+    start = torch.rand(40, 2, generator=g, dtype=torch.float64) * 0.6 + 0.2
+    end = torch.rand(40, 2, generator=g, dtype=torch.float64) * torch.tensor([0.5, 3.5]) \
+        + torch.tensor([3.2, 0.2])
+    t = torch.linspace(0, 1, 7, dtype=torch.float64)[None, :, None]
+    states = start[:, None] + (end - start)[:, None] * t
+    violated = lava.contains(states).any(1)
+    success = G.contains(states).any(1) & ~violated
+    rollouts = Rollouts.synthetic(states, success, violated=violated)
+
+    def blocks(op):
+        res = OPERATORS[op](graph, ("A", "G"), rollouts)
+        assert not res.declined, res.record.reason
+        mapped = check_graphs(graph, res.graph)
+        assert mapped.ok and mapped.status == "proved", mapped.unmapped
+        return {tuple(p["vertices"]): p["blocks"] for p in mapped.paths}
+
+    seq_ = blocks("seq")[("start", "A", "G")][1]
+    assert seq_["edge_roles"] == ["tightened safety"] and seq_["end_role"] == "tightened target"
+    add = blocks("add")[("start", "A", "A_add", "G")][1]
+    assert add["original_edge"] == ["A", "G"] and add["waypoints"] == ["A_add"]
+    assert add["edge_roles"] == ["leg of a split edge"] * 2 and add["end_role"] == "copy"
+    detour = blocks("or")[("start", "A", "C_or", "G")]
+    assert [b["original_edge"] for b in detour] == [["start", "A"], ["A", "G"]]
+    assert detour[1]["waypoints"] == ["C_or"]
+
+
+def test_refinement_soundness_checks_each_step_and_the_whole_chain():
+    graph, A, B = two_stage()
+    states = torch.tensor([[[0.5, 0.5], [2.5, 0.5]], [[0.5, 0.5], [2.2, 0.8]]],
+                          dtype=torch.float64)
+    first = OPERATORS["reach"](graph, ("A", "B"), Rollouts.synthetic(states, [True, True]))
+    second = OPERATORS["add"](first.graph, ("A", "B"), Rollouts.synthetic(states, [True, True]))
+    rep = refinement_soundness(graph, [(first.graph, first.record),
+                                       (second.graph, second.record)], state_dim=2)
+    assert rep["ok"] and rep["status"] == "proved", rep
+    assert [r["operator"] for r in rep["refinements"]] == ["reach", "add"]
+    assert all(r["built_trajectories"]["trajectories_built"] > 0 for r in rep["refinements"])
+    assert rep["built_violations"] == 0 and rep["graph_check"]["paths_mapped"] == 1
+    json.dumps(rep)
+    assert refinement_soundness(graph, [])["status"] == "proved"

@@ -201,7 +201,7 @@ def _points_in(region: Region, n: int, box: tuple[np.ndarray, np.ndarray],
     got: list[torch.Tensor] = []
     count = drawn = 0
     while count < n and drawn < max_draws:
-        m = min(max(8 * n, 4096), max_draws - drawn)
+        m = min(16384, max_draws - drawn)
         pts = lo_t + torch.rand(m, len(lo), generator=gen, dtype=torch.float64) * span
         keep = pts[region.contains(pts)]
         got.append(keep)
@@ -220,7 +220,7 @@ def _changed(original: AbstractGraph, refined: AbstractGraph, path: tuple[str, .
 def built_trajectories(original: AbstractGraph, refined: AbstractGraph, *,
                        state_dim: int | None = None, per_path: int = 32, steps: int = 2,
                        max_paths: int = 64, generator: torch.Generator | None = None,
-                       max_draws: int = 200_000) -> BuiltCheck:
+                       max_draws: int = 65536) -> BuiltCheck:
     """Build trajectories that satisfy the refined graph and judge them by the original.
 
     For each source-to-final path of ``refined`` with a vertex or edge that differs from
