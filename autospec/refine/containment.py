@@ -294,34 +294,38 @@ def _linear_vs_ball(rows: Rows, ball: Ball, tol: float) -> ContainmentVerdict | 
     bidx = [pos[d] for d in ball.dims]
     c = np.asarray(ball.centre)
     A, b = _dense(rows, pos)
-    poly = Polytope(tuple(map(tuple, A)), tuple(b)) if rows else None
-    lo, hi = poly.bounding_box() if poly is not None else (np.full(len(dims), -np.inf),) * 2
-    if poly is None or not np.all(np.isfinite(lo[bidx]) & np.isfinite(hi[bidx])):
-        x = np.asarray(centre, dtype=np.float64).copy()
-        j = next(i for i in bidx if poly is None or not (np.isfinite(lo[i]) and np.isfinite(hi[i])))
-        step = np.zeros(len(dims))
-        step[j] = 1.0
-        for sign in (1.0, -1.0):  # walk along the unbounded direction until outside the ball
-            far = x + sign * step * (np.linalg.norm(x[bidx] - c) + ball.radius + 1.0)
-            if poly is None or bool(np.all(A @ far < b)):
+    if rows:
+        poly = Polytope(tuple(map(tuple, A)), tuple(b))
+        lo, hi = poly.bounding_box()
+    else:
+        lo, hi = np.full(len(dims), -np.inf), np.full(len(dims), np.inf)
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    if not np.all(bounded[bidx]):
+        j = next(i for i in bidx if not bounded[i])
+        x = np.asarray(centre, dtype=np.float64)
+        for sign in (1.0, -1.0):  # walk along the unbounded dim until outside the ball
+            far = x.copy()
+            far[j] += sign * (np.linalg.norm(x[bidx] - c) + ball.radius + 1.0)
+            if not rows or bool(np.all(A @ far < b)):
                 return ContainmentVerdict(False, "geometry", f"inner is unbounded along dim "
                                           f"{dims[j]}, which the ball bounds",
                                           counterexample=_full_state(far, dims))
         return ContainmentVerdict(False, "geometry", f"inner is unbounded along dim {dims[j]}, "
                                   f"which the ball bounds")
-    if not np.all(np.isfinite(lo) & np.isfinite(hi)):
+    if not np.all(bounded):
         return None
-    vertices = _box_corner(lo, hi, bidx, c) if _is_box_rows(rows) else poly.vertices()
+    box = _is_box_rows(rows)
+    vertices = _box_corner(lo, hi, bidx, c) if box else poly.vertices()
     dist = np.linalg.norm(vertices[:, bidx] - c, axis=1)
     worst = int(dist.argmax())
     if dist[worst] > ball.radius + tol * max(1.0, ball.radius):
-        # a point of inner just inside the farthest vertex, still outside the ball
+        # a point of inner just inside the farthest vertex (towards the interior point)
         x = vertices[worst] + 1e-6 * (np.asarray(centre) - vertices[worst])
         ok = bool(np.all(A @ x < b)) and float(np.linalg.norm(x[bidx] - c)) >= ball.radius
         return ContainmentVerdict(False, "geometry", f"a vertex of inner lies at distance "
                                   f"{dist[worst]:.6g} > radius {ball.radius:.6g} from the centre",
-                                  counterexample=_full_state(x if ok else vertices[worst], dims))
-    what = "farthest corner" if _is_box_rows(rows) else f"farthest of {len(vertices)} vertices"
+                                  counterexample=_full_state(x, dims) if ok else None)
+    what = "farthest corner" if box else f"farthest of {len(vertices)} vertices"
     return ContainmentVerdict(True, "geometry", f"the {what} of inner lies at distance "
                               f"{dist[worst]:.6g} <= radius {ball.radius:.6g}")
 
@@ -374,14 +378,14 @@ def _ball_vs_ball(inner: Ball, outer: Ball, tol: float,
                               counterexample=_full_state(x, list(inner.dims)))
 
 
-def _geometry(inner: Region, outer: Region, tol: float, **kw: Any) -> ContainmentVerdict | None:
+def _geometry(inner: Region, outer: Region, tol: float) -> ContainmentVerdict | None:
     """An exact verdict where a closed form applies, else ``None``."""
     in_rows = _linear_rows(inner)
     if isinstance(outer, Complement):
         other = _strip(outer.inner)
         if isinstance(inner, Complement) and _solid_convex(other):
-            v = check_containment(other, _strip(inner.inner), tol=tol, **kw)
-            if v.exact and (v.holds or _solid_convex(inner.inner)):
+            v = _exact(other, _strip(inner.inner), tol)
+            if v is not None and (v.holds or _solid_convex(inner.inner)):
                 return ContainmentVerdict(v.holds, "geometry", f"¬A ⊆ ¬B iff B ⊆ A, and B ⊆ A "
                                           f"was {v.status} ({v.method}: {v.detail})",
                                           _complement_witness(v, inner, outer))
@@ -521,6 +525,42 @@ def _combine(verdicts: list[ContainmentVerdict], what: str) -> ContainmentVerdic
                               None, sum(v.samples for v in verdicts))
 
 
+def _exact(inner: Region, outer: Region, tol: float) -> ContainmentVerdict | None:
+    """An exact verdict (structural, LP or geometry), or ``None`` where only sampling can
+    tell."""
+    rule = _structural(inner, outer)
+    if rule:
+        return ContainmentVerdict(True, "structural", rule)
+    inner, outer = _strip(inner), _strip(outer)
+    split = ((inner, p) for p in outer.parts) if isinstance(outer, Intersection) else \
+        ((p, outer) for p in inner.parts) if isinstance(inner, Union) else None
+    if split is not None:  # every part must hold
+        verdicts = [_exact(i, o, tol) for i, o in split]
+        refuted = next((v for v in verdicts if v is not None and not v.holds), None)
+        if refuted is not None:
+            return refuted
+        return _combine(verdicts, "each part") if all(verdicts) else None
+    inner_rows, outer_rows = _linear_rows(inner), _linear_rows(outer)
+    if inner_rows is not None and outer_rows is not None:
+        return _lp_check(inner_rows, outer_rows, tol)
+    try:
+        exact = _geometry(inner, outer, tol)
+    except SpecError:  # a degenerate polytope Qhull cannot enumerate: leave it to sampling
+        exact = None
+    if exact is not None:
+        return exact
+    # sufficient rules: a part of an inner intersection, or inside a part of an outer union
+    pairs = [(p, outer, "a part of inner is inside outer") for p in inner.parts] \
+        if isinstance(inner, Intersection) else []
+    pairs += [(inner, p, "inner is inside a part of outer") for p in outer.parts] \
+        if isinstance(outer, Union) else []
+    for i, o, what in pairs:
+        v = _exact(i, o, tol)
+        if v is not None and v.holds:
+            return ContainmentVerdict(True, v.method, f"{what} ({v.detail})")
+    return None
+
+
 def check_containment(inner: Region, outer: Region, *, samples: int = 20000,
                       generator: torch.Generator | None = None, tol: float = 1e-9,
                       sampling_extent: float = 1e3) -> ContainmentVerdict:
@@ -536,11 +576,11 @@ def check_containment(inner: Region, outer: Region, *, samples: int = 20000,
     if not isinstance(inner, Region) or not isinstance(outer, Region):
         raise TypeError(f"check_containment needs two Regions, got {type(inner).__name__} and "
                         f"{type(outer).__name__}")
+    exact = _exact(inner, outer, tol)
+    if exact is not None:
+        return exact
     kw: dict[str, Any] = dict(samples=samples, generator=generator, tol=tol,
                               sampling_extent=sampling_extent)
-    rule = _structural(inner, outer)
-    if rule:
-        return ContainmentVerdict(True, "structural", rule)
     inner_s, outer_s = _strip(inner), _strip(outer)
     if isinstance(outer_s, Intersection):
         return _combine([check_containment(inner_s, p, **kw) for p in outer_s.parts],
@@ -548,26 +588,4 @@ def check_containment(inner: Region, outer: Region, *, samples: int = 20000,
     if isinstance(inner_s, Union):
         return _combine([check_containment(p, outer_s, **kw) for p in inner_s.parts],
                         "each part of inner")
-    inner_rows, outer_rows = _linear_rows(inner_s), _linear_rows(outer_s)
-    if inner_rows is not None and outer_rows is not None:
-        return _lp_check(inner_rows, outer_rows, tol)
-    try:
-        exact = _geometry(inner_s, outer_s, tol, samples=samples, generator=generator,
-                          sampling_extent=sampling_extent)
-    except SpecError:  # a degenerate polytope Qhull cannot enumerate: fall back to sampling
-        exact = None
-    if exact is not None:
-        return exact
-    if isinstance(inner_s, Intersection):  # one part proved inside outer suffices
-        for p in inner_s.parts:
-            v = check_containment(p, outer_s, **kw)
-            if v.holds and v.method in EXACT_METHODS:
-                return ContainmentVerdict(True, v.method, f"a part of inner is inside outer "
-                                          f"({v.detail})")
-    if isinstance(outer_s, Union):  # inside one part of outer suffices
-        for p in outer_s.parts:
-            v = check_containment(inner_s, p, **kw)
-            if v.holds and v.method in EXACT_METHODS:
-                return ContainmentVerdict(True, v.method, f"inner is inside a part of outer "
-                                          f"({v.detail})")
     return _sampling_check(inner_s, outer_s, int(samples), generator, float(sampling_extent))
