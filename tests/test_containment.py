@@ -207,3 +207,15 @@ def test_hull_in_ball_never_contradicts_its_samples(seed, ball):
 def test_exact_methods_cost_no_samples(inner, outer):
     v = check_containment(inner, outer)
     assert v.holds and v.samples == 0 and v.method in ("geometry", "lp")
+
+
+def test_polytope_vertices_refuse_unbounded_or_flat_polytopes():
+    from autospec.specs.errors import SpecError
+
+    square = Polytope(((1, 0), (-1, 0), (0, 1), (0, -1)), (1, 0, 1, 0))
+    assert sorted(map(tuple, np.round(square.vertices(), 9))) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    with pytest.raises(SpecError, match="unbounded"):
+        Polytope(((1, 0),), (0,)).vertices()
+    with pytest.raises(SpecError, match="no interior"):
+        Polytope(((1, 0), (-1, 0), (0, 1), (0, -1)), (0, 0, 1, 0)).vertices()
+    assert Box([0, 0], [2, 4]).farthest_corner([0.5, 3.5]).tolist() == [2.0, 0.0]

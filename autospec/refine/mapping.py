@@ -176,7 +176,7 @@ class _Mapper:
     def _inclusion(self, inner_name: str, outer_name: str, inner: Region,
                    outer: Region) -> dict[str, Any]:
         return {"refined": inner_name, "original": outer_name,
-                "verdict": self.includes(inner, outer).to_dict()}
+                "verdict": self.includes(inner, outer)}
 
 
 def check_graphs(original: AbstractGraph, refined: AbstractGraph, *, samples: int = 20000,
@@ -203,9 +203,11 @@ def check_graphs(original: AbstractGraph, refined: AbstractGraph, *, samples: in
     for res in (p for p in results if p["mapped"]):
         covered_v.update(res["vertices"])
         covered_e.update(zip(res["vertices"], res["vertices"][1:]))
-        for block in res["blocks"]:
+        for block in res["blocks"]:  # full verdicts once in `inclusions`, statuses per block
             for inc in block["inclusions"]:
-                used.setdefault((inc["refined"], inc["original"]), inc)
+                used.setdefault((inc["refined"], inc["original"]),
+                                dict(inc, verdict=inc["verdict"].to_dict()))
+                inc["status"] = inc.pop("verdict").status
     unmapped: dict[str, dict[str, Any]] = {}
     for res in (p for p in results if not p["mapped"]):
         for a, b in res["unmapped_edges"]:
