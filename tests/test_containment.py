@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autospec.refine.containment import check_containment
-from autospec.refine.containment import _sampling_check
+from autospec.refine.sampling import sample_containment
 from autospec.specs import Ball, Box, Polytope, convex_hull
 
 from spec_strategies import boxes
@@ -53,7 +53,7 @@ def test_uniform_points_miss_both_counterexamples_that_the_boundary_rounds_find(
         gen = torch.Generator().manual_seed(0)
         x = lo + torch.rand(20000, 2, generator=gen, dtype=torch.float64) * (hi - lo)
         assert not (inner.contains(x) & ~outer.contains(x)).any()
-        v = _sampling_check(inner, outer, 20000, torch.Generator().manual_seed(0), 1e3)
+        v = sample_containment(inner, outer, 20000, torch.Generator().manual_seed(0), 1e3)
         assert not v.holds and "boundary" in v.detail, v
         assert_counterexample(v, inner, outer)
 

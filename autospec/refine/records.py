@@ -2,6 +2,8 @@
 
 * :class:`Containment` — one set inclusion ``inner ⊆ outer`` that the refinement's soundness
   (Theorem 1) rests on, with the reason it matters; :mod:`autospec.refine.soundness` checks it.
+* :class:`ContainmentVerdict` — how such an inclusion was decided: proved, refuted or
+  only sampled.
 * :class:`RefinementRecord` — one operator application (or its refusal), JSON-ready.
 * :class:`RefinedGraph` — the new graph (``None`` when declined), its record, the edges to
   (re)learn and the local path that replaces the refined edge.
@@ -10,12 +12,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from autospec.specs.graph import AbstractGraph, EdgeKey
 from autospec.specs.regions import Region
 
-__all__ = ["Containment", "RefinementRecord", "RefinedGraph"]
+__all__ = ["Containment", "ContainmentVerdict", "EXACT_METHODS", "RefinementRecord",
+           "RefinedGraph"]
+
+Method = Literal["structural", "lp", "geometry", "sampling"]
+EXACT_METHODS = frozenset({"structural", "lp", "geometry"})
+"""the methods of :func:`~autospec.refine.containment.check_containment` that prove"""
 
 
 @dataclass(frozen=True)
@@ -31,6 +38,39 @@ class Containment:
 
     def to_dict(self) -> dict[str, Any]:
         return {"inner": self.inner.to_dict(), "outer": self.outer.to_dict(), "why": self.why}
+
+
+@dataclass(frozen=True)
+class ContainmentVerdict:
+    """The outcome of :func:`check_containment`."""
+
+    holds: bool
+    """``inner ⊆ outer`` (for ``"sampling"``: no counter-example was found)"""
+    method: Method
+    """``"structural"``, ``"lp"`` and ``"geometry"`` are exact; ``"sampling"`` is evidence"""
+    detail: str
+    """how it was decided (the rule, the LP slack, the number of points ...)"""
+    counterexample: tuple[float, ...] | None = None
+    """a state (over dims ``0..max dim``) in ``inner`` but not in ``outer``, if one was found"""
+    samples: int = 0
+    """points of ``inner`` tested (sampling only)"""
+
+    @property
+    def exact(self) -> bool:
+        """Decided by an exact method (or refuted by a concrete counter-example)."""
+        return self.method in EXACT_METHODS or self.counterexample is not None
+
+    @property
+    def status(self) -> str:
+        """``"proved"``, ``"refuted"`` or ``"sampled"`` (holds on samples, not proved)."""
+        if self.holds:
+            return "proved" if self.method in EXACT_METHODS else "sampled"
+        return "refuted"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"holds": self.holds, "status": self.status, "method": self.method,
+                "detail": self.detail, "counterexample": None if self.counterexample is None
+                else list(self.counterexample), "samples": self.samples}
 
 
 @dataclass(frozen=True)
