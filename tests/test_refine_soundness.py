@@ -395,3 +395,53 @@ def test_refinement_soundness_checks_each_step_and_the_whole_chain():
     assert rep["built_violations"] == 0 and rep["graph_check"]["paths_mapped"] == 1
     json.dumps(rep)
     assert refinement_soundness(graph, [])["status"] == "proved"
+
+
+def test_a_runs_soundness_reports_each_accepted_refinement_and_a_status():
+    """run.py's section of result.json, on a real search object (nothing trained)."""
+    from autospec.run import _soundness
+    from autospec.scenario import parse_scenario
+    from autospec.search import RefinementAttempt, Search
+    from autospec.trainers.ppo import PPOLearner
+
+    scenario = parse_scenario("""
+name = "two_rooms"
+[env]
+kind = "rooms"
+rows = 1
+cols = 2
+start = "S"
+[regions]
+S = { centre = [0, 0] }
+G = { centre = [0, 1] }
+[spec]
+formula = "achieve S; achieve G"
+""", "two_rooms.toml")
+    graph = scenario.graph
+    search = Search(graph, scenario.world(), PPOLearner(scenario.train), log=lambda s: None)
+    key = graph.edges[-1].key
+    goal = graph.vertex(key[1]).region
+    lo, hi = goal.bounding_box()
+    # rollouts from S to the middle of G: their midpoints lie between the rooms
+    first = torch.as_tensor(graph.vertex(key[0]).region.bounding_box()[0] + 0.5)
+    last = torch.as_tensor((lo + hi) / 2, dtype=torch.float64)
+    states = torch.stack([first, (first + last) / 2, last])[None].repeat(3, 1, 1)
+    add = OPERATORS["add"](graph, key, Rollouts.synthetic(states, [True] * 3))
+    assert not add.declined, add.record.reason
+    search.refinements.append(RefinementAttempt("add", key, True, 1.0, 0.0,
+                                                add.record.to_dict(), add.graph, add.record))
+    section = _soundness(search, None)
+    assert section["ok"] and section["status"] == "proved", section
+    assert section["refinements"][0]["built_trajectories"]["trajectories_built"] > 0
+    json.dumps(section)
+    # an accepted "refinement" that enlarges the goal is reported, whatever its record says
+    wider = Box(lo - 0.5, hi + 0.5)
+    bad = add.graph.with_vertex_region(key[1], wider)
+    record = RefinementRecord("reach", key, containments=(Containment(goal, goal, "old ⊆ old"),))
+    search.refinements.append(RefinementAttempt("reach", key, True, 1.0, 0.0, record.to_dict(),
+                                                bad, record))
+    section = _soundness(search, None)
+    assert section["containments_ok"] and not section["ok"] and section["status"] == "violated"
+    assert not section["refinements"][1]["ok"]
+    assert section["refinements"][1]["built_trajectories"]["violations"] > 0
+    assert section["refinements"][1]["graph_check"]["unmapped"]
