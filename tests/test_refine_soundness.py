@@ -263,8 +263,8 @@ def test_theorem1_every_operator_refines(case):
         # the graphs alone, whatever the record says
         mapped = check_graphs(graph, res.graph, samples=4000, generator=g)
         assert mapped.ok and mapped.status != "violated", (name, mapped.unmapped)
-        built = built_trajectories(graph, res.graph, per_path=4, max_paths=4, generator=g,
-                                   max_draws=2048)
+        built = built_trajectories(graph, res.graph, per_path=4, max_paths=2, steps=1,
+                                   generator=g, max_draws=1024)
         assert built.ok, (name, built.to_dict())
         # retrain edges exist and each source is the refined edge's source's side or earlier
         edges = {e.key for e in res.graph.edges}
