@@ -54,7 +54,7 @@ def test_wilson_known_values_and_edge_cases() -> None:
     lo, hi = wilson_interval(0, 20)
     assert lo == 0.0 and round(hi, 4) == 0.1611
     assert wilson_interval(0, 0) == (0.0, 1.0)
-    wide, narrow = wilson_interval(50, 100, z=2.576), wilson_interval(50, 100)
+    wide, narrow = wilson_interval(50, 100, confidence=0.99), wilson_interval(50, 100)
     assert wide[0] < narrow[0] and wide[1] > narrow[1]
     for bad in [(-1, 5), (6, 5), (0, -1)]:
         with pytest.raises(ValueError):

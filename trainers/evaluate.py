@@ -13,10 +13,10 @@ operators; the arrival states of the successful episodes are the next edge's sta
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
+from scipy.stats import binomtest
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -29,24 +29,19 @@ __all__ = ["EvalResult", "evaluate", "evaluate_best_mode", "FixedModePolicy", "w
            "episode_view", "find_horizon"]
 
 
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion with ``k`` successes in ``n`` trials.
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion, ``k`` successes in ``n`` trials
+    (``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``).
 
-    ``z = 1.96`` gives the 95% interval. Always inside ``[0, 1]`` and contains ``k / n``;
-    ``n = 0`` gives the uninformative ``(0, 1)``.
+    Inside ``[0, 1]`` and contains ``k / n``; ``n = 0`` gives the uninformative ``(0, 1)``.
     """
     if n < 0 or not 0 <= k <= n:
         raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return 0.0, 1.0
-    p = k / n
-    z2 = z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1.0 - p) / n + z2 / (4 * n * n))
-    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
-    # guard the end points against rounding (k = 0 or k = n must stay inside)
-    return min(lo, p), max(hi, p)
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    p = k / n                  # the end points of k = 0 or k = n must hold k / n despite rounding
+    return min(float(ci.low), p), max(float(ci.high), p)
 
 
 @dataclass
