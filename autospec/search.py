@@ -67,6 +67,9 @@ class SearchConfig:
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
+    operators: tuple[str, ...] = ("seq", "add", "past", "or")
+    """refinement operators tried on a failing edge, in order: built-in or registered names
+    (``autospec.register_operator``); checked when the search starts"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
@@ -288,7 +291,7 @@ class Search:
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
                 start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
-        from autospec.refine import RefineOptions, Rollouts, candidates
+        from autospec.refine import RefineOptions, candidates
 
         accepted = sum(a.accepted for a in self.refinements)
         if accepted >= self.config.max_refinements:
@@ -296,10 +299,10 @@ class Search:
                      f"refinement budget ({self.config.max_refinements}) is spent")
             return None
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
-        rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
         options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
-        cands = list(candidates(graph, edge.key, rollouts, options))
+        cands = list(candidates(graph, edge.key, out.evaluation.buffer, options,
+                                operators=self.config.operators))
         own = self._arrived(out)             # the refined edge's tightened copies start from it
         refined = None if own is None else (edge.key, own)
         self._prefetch_candidates(graph, cands, start, parent, refined)
@@ -384,6 +387,10 @@ class Search:
     # ------------------------------------------------------------------ whole run
     def run(self) -> PassResult:
         """Search (and refine) until a path is found or no pass can make progress."""
+        if self.config.refine:
+            from autospec.refine import operator_names
+
+            operator_names(self.config.operators)   # registered by now, or a clear error
         if self.config.workers > 1 and self.world_factory is not None:
             from autospec.pool import EdgePool
 

@@ -1,10 +1,13 @@
 """The refinement operators of AutoSpec (appendix A.1, Algorithms 2–7), as pure functions.
 
 Each operator is ``(graph, edge, rollouts, options=None, **overrides) -> RefinedGraph``:
-``rollouts`` are evaluation episodes of the edge's current policy (:class:`Rollouts`);
-``options`` a :class:`RefineOptions` (any field can be overridden by keyword). Nothing is
-trained or mutated; a refusal is a :class:`RefinedGraph` with ``graph=None`` and a record
-whose ``reason`` says why.
+``rollouts`` are evaluation episodes of the edge's current policy — :class:`Rollouts`, or
+TorchRL data converted once at the boundary (:meth:`Rollouts.coerce`: a TensorDict such as an
+``env.rollout(...)`` output or a collector batch, or a ``ReplayBuffer`` such as
+``EvalResult.buffer``); ``options`` a :class:`RefineOptions` (any field can be overridden by
+keyword). Nothing is trained or mutated; a refusal is a :class:`RefinedGraph` with
+``graph=None`` and a record whose ``reason`` says why. :func:`register_operator` adds an
+operator of one's own under a name that :func:`candidates` and ``[search] operators`` accept.
 
 =============  =================================================================================
 ``reach``      ``β(u') := β(u') ∩ hull(states of successful rollouts inside β(u'))`` (Alg. 2)
@@ -64,11 +67,12 @@ from autospec.specs.hull import convex_hull
 from autospec.specs.regions import Complement, Intersection, Polytope, Region
 
 from .records import Containment, RefinedGraph, RefinementRecord
-from .rollouts import Rollouts
+from .rollouts import RolloutSource, Rollouts
 from .svm import DEFAULT_SOLVERS, SVMError, fit_linear_svm
 
 __all__ = ["RefineOptions", "reach_refine", "avoid_refine", "seq_refine", "add_refine",
-           "past_refine", "or_refine", "candidates", "OPERATOR_ORDER", "OPERATORS"]
+           "past_refine", "or_refine", "candidates", "OPERATOR_ORDER", "OPERATORS",
+           "Operator", "register_operator", "operator_names"]
 
 OPERATOR_ORDER: tuple[str, ...] = ("seq", "add", "past", "or")
 """The order in which :func:`candidates` tries operators: local changes first."""
@@ -143,17 +147,18 @@ def _options(options: RefineOptions | None, overrides: dict[str, Any]) -> Refine
 
 
 # ---------------------------------------------------------------------- shared helpers
-def _prepare(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts) -> Edge:
+def _prepare(graph: AbstractGraph, edge: Edge | EdgeKey,
+             rollouts: RolloutSource) -> tuple[Edge, Rollouts]:
+    """The boundary of every operator: the edge of ``graph`` and the rollouts as
+    :class:`Rollouts` (a TensorDict or ReplayBuffer is converted here, once)."""
     if not isinstance(graph, AbstractGraph):
         raise TypeError(f"a refinement operator needs an AbstractGraph, got "
                         f"{type(graph).__name__}")
-    if not isinstance(rollouts, Rollouts):
-        raise TypeError(f"a refinement operator needs Rollouts (see Rollouts.from_episodes), "
-                        f"got {type(rollouts).__name__}")
+    rollouts = Rollouts.coerce(rollouts)
     key = edge.key if isinstance(edge, Edge) else (str(edge[0]), str(edge[1]))
     e = graph.edge(*key)
     graph.check_state_dim(rollouts.state_dim)
-    return e
+    return e, rollouts
 
 
 def _dims(opts: RefineOptions, state_dim: int, *groups: Sequence[Region]) -> tuple[int, ...]:
@@ -313,9 +318,9 @@ def _avoid_part(graph: AbstractGraph, e: Edge, rollouts: Rollouts,
                  f"state(s) of {int(bad.sum())} violating rollout(s)")
 
 
-def _seq_like(operator: str, graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
-              opts: RefineOptions, reach: bool, avoid: bool) -> RefinedGraph:
-    e = _prepare(graph, edge, rollouts)
+def _seq_like(operator: str, graph: AbstractGraph, edge: Edge | EdgeKey,
+              rollouts: RolloutSource, opts: RefineOptions, reach: bool, avoid: bool) -> RefinedGraph:
+    e, rollouts = _prepare(graph, edge, rollouts)
     u, v = e.key
     parts = {}
     if reach:
@@ -358,7 +363,7 @@ def _seq_like(operator: str, graph: AbstractGraph, edge: Edge | EdgeKey, rollout
     return RefinedGraph(new, record, tuple(retrain), (e.key,))
 
 
-def reach_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def reach_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                  options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """ReachRefine (Alg. 2): ``β(u') ∩ hull(states of successful rollouts inside β(u'))``.
 
@@ -369,7 +374,7 @@ def reach_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     return _seq_like("reach", graph, edge, rollouts, _options(options, overrides), True, False)
 
 
-def avoid_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def avoid_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                  options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """AvoidRefine (Alg. 3): ``β(e) \\ hull(last k states of the rollouts that violated or
     ended outside β(e))`` (``k = options.k``, default 2).
@@ -380,7 +385,7 @@ def avoid_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     return _seq_like("avoid", graph, edge, rollouts, _options(options, overrides), False, True)
 
 
-def seq_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def seq_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """SeqRefine (Alg. 4): ReachRefine and AvoidRefine on one edge.
 
@@ -391,7 +396,7 @@ def seq_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
 
 
 # ---------------------------------------------------------------------- AddRefine
-def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """AddRefine (Alg. 5): a waypoint ``w`` with ``β(w) = hull(midpoints of successful
     rollouts) ∩ β(e)``; the edge ``u -> u'`` becomes ``u -> w -> u'``, both legs keeping
@@ -400,7 +405,7 @@ def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     Declines without a successful rollout.
     """
     opts = _options(options, overrides)
-    e = _prepare(graph, edge, rollouts)
+    e, rollouts = _prepare(graph, edge, rollouts)
     u, v = e.key
     c, b = e.safety, graph.vertex(v).region
     ev: dict[str, Any] = {"rollouts": rollouts.n, "successes": rollouts.n_success}
@@ -428,7 +433,7 @@ def add_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
 
 
 # ---------------------------------------------------------------------- PastRefine
-def past_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def past_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                 options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """PastRefine (Alg. 6): ``β(u) := β(u) ∩ H`` where ``H`` is the successful side of a
     soft-margin linear SVM (:func:`~autospec.refine.svm.fit_linear_svm`) separating the start
@@ -443,7 +448,7 @@ def past_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     kept, or fewer than ``min_failed_removed`` of the failed starts removed.
     """
     opts = _options(options, overrides)
-    e = _prepare(graph, edge, rollouts)
+    e, rollouts = _prepare(graph, edge, rollouts)
     u = e.source
     ev: dict[str, Any] = {"rollouts": rollouts.n, "successes": rollouts.n_success,
                           "failures": rollouts.n - rollouts.n_success}
@@ -498,7 +503,7 @@ def past_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
 
 
 # ---------------------------------------------------------------------- OrRefine
-def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
               options: RefineOptions | None = None, **overrides: Any) -> RefinedGraph:
     """OrRefine (Alg. 7), applied to copies of the other parents.
 
@@ -517,7 +522,7 @@ def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     ``local_path`` is the detour through the first copy; ``alternatives`` holds all of them.
     """
     opts = _options(options, overrides)
-    e = _prepare(graph, edge, rollouts)
+    e, rollouts = _prepare(graph, edge, rollouts)
     u, v = e.key
     # A specification like (a; g) or (b; g) compiles g twice: a vertex with the same region
     # as u' is a twin of it, and its parents count as parents of u' (the detour ends at u').
@@ -583,29 +588,104 @@ def or_refine(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
     return RefinedGraph(new, record, retrain, paths[0], tuple(paths))
 
 
-# ---------------------------------------------------------------------- candidates
-OPERATORS: dict[str, Callable[..., RefinedGraph]] = {
+# ---------------------------------------------------------------------- registry, candidates
+Operator = Callable[[AbstractGraph, EdgeKey, Rollouts, RefineOptions], RefinedGraph]
+"""``(graph, edge, rollouts, options) -> RefinedGraph`` (see :func:`register_operator`)."""
+
+OPERATORS: dict[str, Operator] = {
     "reach": reach_refine, "avoid": avoid_refine, "seq": seq_refine, "add": add_refine,
     "past": past_refine, "or": or_refine,
 }
-"""Every operator by name."""
+"""Every operator by name: the built-in ones and those added by :func:`register_operator`."""
 
 
-def candidates(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: Rollouts,
+def register_operator(name: str, fn: Operator, *, replace: bool = False) -> Operator:
+    """Make ``fn`` a refinement operator called ``name``, for :func:`candidates` and the
+    search (``[search] operators = ["seq", "add", name, ...]``). Returns ``fn``.
+
+    The contract (``docs/operators.md`` has an example):
+
+    * ``fn(graph, edge, rollouts, options)`` is a pure function: it trains nothing and
+      changes none of its arguments. ``graph`` is the :class:`AbstractGraph`, ``edge`` the
+      ``(source, target)`` key of the edge to refine, ``rollouts`` the edge policy's
+      evaluation episodes as :class:`Rollouts` (already converted from the TensorDict or
+      ReplayBuffer), ``options`` the search's :class:`RefineOptions`.
+    * It returns a :class:`RefinedGraph` whose record has ``operator == name`` and
+      ``edge == edge``: either a refinement — the new graph, ``retrain`` (the changed edges,
+      in a learnable order), a non-empty ``local_path`` of the new graph from the edge's
+      source to its target, and ``record.containments`` listing every inclusion its soundness
+      rests on (``soundness.check_records`` verifies them after the run) — or a declined
+      result, ``RefinedGraph(None, RefinementRecord(name, edge, declined=True, reason=...))``.
+
+    :func:`candidates` checks the returned shape and raises ``TypeError`` / ``ValueError``
+    naming the operator. ``replace=True`` overrides an operator of the same name (built-in
+    ones included); otherwise a name clash raises ``ValueError``.
+    """
+    if not isinstance(name, str) or not name or name != name.strip() or " " in name:
+        raise ValueError(f"register_operator: the name must be a non-empty string without "
+                         f"spaces, got {name!r}")
+    if not callable(fn):
+        raise TypeError(f"register_operator({name!r}): fn must be callable (graph, edge, "
+                        f"rollouts, options) -> RefinedGraph, got {type(fn).__name__}")
+    if name in OPERATORS and not replace:
+        raise ValueError(f"register_operator: an operator {name!r} exists already (pass "
+                         f"replace=True to override it); registered: {list(OPERATORS)}")
+    OPERATORS[name] = fn
+    return fn
+
+
+def operator_names(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` as a tuple, checked: a list of registered operator names, each once."""
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"refinement operators must be a list of names, got {names!r}")
+    names = tuple(names)
+    unknown = [n for n in names if n not in OPERATORS]
+    if unknown:
+        raise ValueError(f"unknown refinement operator(s) {unknown}; registered: "
+                         f"{list(OPERATORS)} (add one with autospec.register_operator)")
+    if len(set(names)) != len(names):
+        raise ValueError(f"refinement operators listed twice in {list(names)}")
+    return names
+
+
+def _checked(name: str, key: EdgeKey, result: Any) -> RefinedGraph:
+    """``result`` of operator ``name`` on edge ``key`` if it keeps the contract."""
+    if not isinstance(result, RefinedGraph):
+        raise TypeError(f"refinement operator {name!r} returned {type(result).__name__}, not "
+                        f"a RefinedGraph")
+    rec = result.record
+    if rec.operator != name or tuple(rec.edge) != key:
+        raise ValueError(f"refinement operator {name!r}: its record says operator "
+                         f"{rec.operator!r} on edge {tuple(rec.edge)}, expected {name!r} on "
+                         f"{key}")
+    if result.declined:
+        return result
+    if not rec.containments:
+        raise ValueError(f"refinement operator {name!r} lists no containments in its record: "
+                         f"the soundness of its refinement of {key} cannot be checked")
+    edges = {e.key for e in result.graph.edges}
+    missing = [k for k in result.local_path if k not in edges]
+    if not result.local_path or missing:
+        raise ValueError(f"refinement operator {name!r}: local_path {list(result.local_path)} "
+                         f"must be a non-empty path of the refined graph (missing: {missing})")
+    return result
+
+
+def candidates(graph: AbstractGraph, edge: Edge | EdgeKey, rollouts: RolloutSource,
                options: RefineOptions | None = None, *,
                operators: Sequence[str] = OPERATOR_ORDER, include_declined: bool = True,
                **overrides: Any) -> Iterator[RefinedGraph]:
-    """Apply ``operators`` (default :data:`OPERATOR_ORDER`) in order, lazily.
+    """Apply ``operators`` (default :data:`OPERATOR_ORDER`; any registered names) in order,
+    lazily, to the rollouts converted once (:meth:`Rollouts.coerce`).
 
     Declined results are yielded too (``graph is None``; their records explain why) unless
     ``include_declined=False``. The search retrains each candidate and keeps the first whose
     local path reaches the threshold.
     """
     opts = _options(options, overrides)
-    unknown = [name for name in operators if name not in OPERATORS]
-    if unknown:
-        raise ValueError(f"unknown refinement operator(s) {unknown}; known: {list(OPERATORS)}")
-    for name in operators:
-        result = OPERATORS[name](graph, edge, rollouts, opts)
+    names = operator_names(operators)
+    e, rollouts = _prepare(graph, edge, rollouts)
+    for name in names:
+        result = _checked(name, e.key, OPERATORS[name](graph, e.key, rollouts, opts))
         if include_declined or not result.declined:
             yield result

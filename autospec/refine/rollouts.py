@@ -13,23 +13,33 @@ The number of steps of an episode is ``lengths = mask.sum(1) - 1``; its last val
 ``states[i, lengths[i]]``. Everything is on the CPU in ``float64`` (hulls and SVMs are computed
 with numpy/scipy/cvxpy anyway), so operators never care where the rollout was simulated.
 
-:meth:`Rollouts.from_episodes` reads the ``[n, T]`` TensorDict of
-``autospec.trainers.evaluate.EvalResult.episodes`` (keys ``"state"``, ``("next", "state")``,
-``"mask"``, ``"success"``, ``"violated"``) without importing the trainers;
-:meth:`Rollouts.synthetic` builds one from plain tensors for tests.
+:meth:`Rollouts.from_tensordict` reads TorchRL data of an edge env: a ``ReplayBuffer``
+(``EvalResult.buffer``), the ``[n, T]`` episodes of ``EvalResult.episodes``, an
+``env.rollout(...)`` output or a collector batch; :meth:`Rollouts.coerce` is the boundary every
+refinement operator passes its ``rollouts`` argument through. :meth:`Rollouts.from_episodes`
+reads the episode layout only (keys ``"state"``, ``("next", "state")``, ``"mask"``,
+``"success"``, ``"violated"``); :meth:`Rollouts.synthetic` builds one from plain tensors for
+tests.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Union
 
 import torch
 
 from autospec.specs.errors import SpecError
 from autospec.specs.regions import Region
 
-__all__ = ["Rollouts", "RolloutError"]
+if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+    from torchrl.data import ReplayBuffer
+
+__all__ = ["Rollouts", "RolloutError", "RolloutSource"]
+
+RolloutSource = Union["Rollouts", "TensorDictBase", "ReplayBuffer"]
+"""What a refinement operator accepts as its ``rollouts`` (see :meth:`Rollouts.coerce`)."""
 
 
 class RolloutError(SpecError):
@@ -122,6 +132,63 @@ class Rollouts:
             v = torch.as_tensor(v).detach().cpu()
             flags.append(v[:, 0] if v.ndim >= 2 else v)
         return Rollouts(torch.cat([state[:, :1], nxt], dim=1), mask, flags[0], flags[1])
+
+    @staticmethod
+    def coerce(data: RolloutSource) -> "Rollouts":
+        """``data`` as :class:`Rollouts`: unchanged if it is one, else
+        :meth:`from_tensordict`; anything else raises ``TypeError``."""
+        if isinstance(data, Rollouts):
+            return data
+        from tensordict import TensorDictBase
+        from torchrl.data import ReplayBuffer
+
+        if isinstance(data, (TensorDictBase, ReplayBuffer)):
+            return Rollouts.from_tensordict(data)
+        raise TypeError(f"a refinement operator needs rollouts of the edge: Rollouts, a "
+                        f"TensorDict (env.rollout output, a collector batch, "
+                        f"EvalResult.episodes) or a ReplayBuffer of them; got "
+                        f"{type(data).__name__}")
+
+    @staticmethod
+    def from_tensordict(data: "TensorDictBase | ReplayBuffer") -> "Rollouts":
+        """Episodes of an edge env from TorchRL data.
+
+        * a ``ReplayBuffer``: its stored items (``EvalResult.buffer``: one episode per item),
+          then as below;
+        * a TensorDict with ``"mask"`` (``EvalResult.episodes``): :meth:`from_episodes`;
+        * a collector batch (it has ``("collector", "traj_ids")``): every episode that began
+          and ended inside the batch (``split_trajectories``; the start is recognised by its
+          ``"step_count"`` of 0, when the env counts steps); episodes cut by the batch's ends
+          are left out;
+        * any other ``[n, T]`` (or ``[T]``) rollout, e.g. ``env.rollout(...)``: the episode
+          that began at ``t = 0`` in each row (``trainers.evaluate.episode_view``).
+
+        Outcomes are read from the edge task's per-step ``("next", "success")`` and
+        ``("next", "violated")`` flags.
+        """
+        from torchrl.data import ReplayBuffer
+
+        from autospec.trainers.evaluate import episode_view
+
+        if isinstance(data, ReplayBuffer):
+            if len(data) == 0:
+                raise RolloutError("Rollouts.from_tensordict: the replay buffer is empty")
+            data = data[:]
+        td = data if data.batch_dims >= 2 else data.unsqueeze(0)
+        if td.batch_dims != 2:
+            raise RolloutError(f"Rollouts.from_tensordict: expected a [episodes, time] or "
+                               f"[time] TensorDict, got batch size {list(data.batch_size)}")
+        if "mask" in td.keys():
+            return Rollouts.from_episodes(td)
+        for key in (("next", "state"), ("next", "done"), ("next", "success"),
+                    ("next", "violated")):
+            if key not in td.keys(True):
+                raise RolloutError(f"Rollouts.from_tensordict: the rollout lacks key {key!r} "
+                                   f"(expected the data of an edge env, e.g. "
+                                   f"autospec.edge_env(...).rollout(...))")
+        if ("collector", "traj_ids") in td.keys(True):
+            td = _whole_episodes(td)
+        return Rollouts.from_episodes(episode_view(td))
 
     @staticmethod
     def synthetic(states: torch.Tensor, success: Any, *, lengths: Any = None,
@@ -230,3 +297,25 @@ class Rollouts:
     def __repr__(self) -> str:
         return (f"Rollouts(n={self.n}, T={self.states.shape[1] - 1}, D={self.state_dim}, "
                 f"successes={self.n_success}, violations={self.n_violated})")
+
+
+def _whole_episodes(batch: "TensorDictBase") -> "TensorDictBase":
+    """The episodes of a collector batch that began and ended inside it, one per row
+    (``[k, L]``, padding marked done so that ``episode_view`` masks it)."""
+    from torchrl.collectors.utils import split_trajectories
+
+    split = split_trajectories(batch)
+    valid = split["collector", "mask"]
+    done = split["next", "done"].reshape(valid.shape) & valid
+    keep = done.any(dim=1)
+    if "step_count" in split.keys():
+        keep &= split["step_count"][:, 0].reshape(-1) == 0
+    if not bool(keep.any()):
+        raise RolloutError("Rollouts.from_tensordict: the collector batch holds no whole "
+                           "episode (none began and ended inside it); collect more frames per "
+                           "batch")
+    split = split[keep]
+    ended = split["next", "done"] | ~split["collector", "mask"].reshape(
+        split["next", "done"].shape)
+    split["next", "done"] = ended
+    return split
