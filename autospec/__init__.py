@@ -37,3 +37,13 @@ def __getattr__(name: str) -> Any:  # lazy: `import autospec.specs` must not pul
 
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'autospec' has no attribute {name!r}")
+
+
+def _register_gymnasium() -> None:
+    """``gymnasium.make("autospec/NineRooms-v0")`` and friends (``autospec.envs.gym``)."""
+    from autospec.envs.gym import register_gymnasium
+
+    register_gymnasium()
+
+
+_register_gymnasium()
