@@ -11,7 +11,8 @@
 """
 
 from .config import PPO_PRESETS, ConfigError, PPOConfig, SACConfig
-from .evaluate import EvalResult, FixedModePolicy, evaluate, evaluate_best_mode, wilson_interval
+from .evaluate import (EvalResult, FixedModePolicy, episode_view, evaluate, evaluate_best_mode,
+                       wilson_interval)
 from .ppo import PPOLearner, make_actor, make_value
 from .protocol import (CurvePoint, EdgeLearner, MakeEnv, TrainResult, draw_seed, env_dims,
                        load_policy, save_policy)
@@ -19,7 +20,7 @@ from .sac import SACLearner
 
 __all__ = [
     "ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "EvalResult", "evaluate",
-    "evaluate_best_mode", "FixedModePolicy",
+    "evaluate_best_mode", "FixedModePolicy", "episode_view",
     "wilson_interval", "PPOLearner", "SACLearner", "make_actor", "make_value", "CurvePoint",
     "EdgeLearner", "MakeEnv", "TrainResult", "draw_seed", "env_dims", "load_policy", "save_policy",
 ]

@@ -319,7 +319,8 @@ def _avoid_part(graph: AbstractGraph, e: Edge, rollouts: Rollouts,
 
 
 def _seq_like(operator: str, graph: AbstractGraph, edge: Edge | EdgeKey,
-              rollouts: RolloutSource, opts: RefineOptions, reach: bool, avoid: bool) -> RefinedGraph:
+              rollouts: RolloutSource, opts: RefineOptions, reach: bool,
+              avoid: bool) -> RefinedGraph:
     e, rollouts = _prepare(graph, edge, rollouts)
     u, v = e.key
     parts = {}
