@@ -7,6 +7,9 @@ import math
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -109,3 +112,59 @@ def test_data_that_is_not_an_edge_rollout_is_refused_by_name(demo):
         Rollouts.from_tensordict(base.rollout(3))
     with pytest.raises(RolloutError, match="replay buffer is empty"):
         Rollouts.from_tensordict(ReplayBuffer(storage=LazyTensorStorage(4)))
+
+
+@st.composite
+def collector_rows(draw):
+    """Rows of a collector batch: each a run of episodes (lengths 1..6), the first possibly
+    begun before the batch (``offset`` steps), the last possibly cut by its end."""
+    T = draw(st.integers(1, 12))
+    rows = []
+    for _ in range(draw(st.integers(1, 4))):
+        lengths, total = [], 0
+        while total < T + 6:
+            lengths.append(draw(st.integers(1, 6)))
+            total += lengths[-1]
+        offset = draw(st.integers(0, lengths[0] - 1))
+        rows.append((lengths, offset, draw(st.lists(st.booleans(), min_size=len(lengths),
+                                                    max_size=len(lengths)))))
+    return T, rows
+
+
+@settings(max_examples=60, deadline=None)
+@given(collector_rows())
+def test_a_collector_batch_yields_exactly_its_whole_episodes(batch):
+    T, rows = batch
+    n = len(rows)
+    state, count = torch.zeros(n, T, 2), torch.zeros(n, T, 1, dtype=torch.long)
+    done, success = torch.zeros(n, T, 1, dtype=torch.bool), torch.zeros(n, T, 1, dtype=torch.bool)
+    traj = torch.zeros(n, T, dtype=torch.long)
+    expected = []                                   # (start state, length, success) of each
+    next_id = 0
+    for i, (lengths, offset, wins) in enumerate(rows):
+        t = -offset
+        for j, (length, win) in enumerate(zip(lengths, wins)):
+            steps = [s for s in range(t, t + length) if 0 <= s < T]
+            for k, s in enumerate(range(t, t + length)):
+                if 0 <= s < T:
+                    state[i, s] = torch.tensor([i, s], dtype=torch.float32)
+                    count[i, s] = k
+                    traj[i, s] = next_id
+            if steps and t + length - 1 < T:
+                done[i, t + length - 1] = True
+                success[i, t + length - 1] = win
+                if t >= 0:
+                    expected.append(((i, t), length, win))
+            next_id += 1
+            t += length
+    td = TensorDict({"state": state, "step_count": count, ("collector", "traj_ids"): traj,
+                     "next": TensorDict({"state": state + 0.5, "done": done, "success": success,
+                                         "violated": torch.zeros_like(done)}, [n, T])}, [n, T])
+    if not expected:
+        with pytest.raises(RolloutError, match="no whole episode"):
+            Rollouts.from_tensordict(td)
+        return
+    r = Rollouts.from_tensordict(td)
+    got = sorted(((int(s[0]), int(s[1])), int(k), bool(w))
+                 for s, k, w in zip(r.start_states, r.lengths, r.success))
+    assert got == sorted(expected)
