@@ -69,7 +69,8 @@ class SearchConfig:
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
     operators: tuple[str, ...] = ("seq", "add", "past", "or")
     """refinement operators tried on a failing edge, in order: built-in or registered names
-    (``autospec.register_operator``); checked when the search starts"""
+    (``autospec.register_operator``; ``"module:name"`` imports the module that registers it);
+    checked when the search starts"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":

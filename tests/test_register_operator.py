@@ -96,6 +96,43 @@ def test_unknown_operator_names_stop_the_search_before_any_edge_is_learned(tmp_p
         assert not list(tmp_path.glob("*/edges/*/meta.json"))
 
 
+PLUGIN = """
+from autospec.refine import RefinedGraph, RefinementRecord, register_operator
+
+calls = []
+
+
+def decline(graph, edge, rollouts, options):
+    calls.append(edge)
+    return RefinedGraph(None, RefinementRecord("plugin_decline", edge, declined=True,
+                                               reason="a plugin that only looks"))
+
+
+register_operator("plugin_decline", decline)
+"""
+
+
+def test_a_scenario_names_an_operator_of_a_module_it_imports(tmp_path, monkeypatch, registered):
+    """``"module:op"``: what a scenario run from the command line uses (the module registers
+    ``op`` when imported)."""
+    (tmp_path / "my_refiners.py").write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registered.append("plugin_decline")
+    scenario = _scenario('operators = ["my_refiners:plugin_decline"]')
+    res = run_scenario(scenario, seed=0, out_dir=tmp_path / "run", learner=FollowLearner(),
+                       log=lambda s: None).result
+    import my_refiners
+
+    assert my_refiners.calls == [("start", "C")]
+    assert [(r["operator"], r["accepted"], r["reason"]) for r in res["refinements"]] == \
+        [("plugin_decline", False, "a plugin that only looks")]
+    assert res["path"] is None
+    for bad, match in (("no_such_module:op", "cannot import 'no_such_module'"),
+                       ("my_refiners:other", "registered no operator 'other'")):
+        with pytest.raises(ValueError, match=match):
+            list(candidates(scenario.graph, ("start", "C"), _rollouts(), operators=[bad]))
+
+
 def test_register_operator_refuses_clashes_and_non_functions(registered):
     def decline(graph, edge, rollouts, options):
         return RefinedGraph(None, RefinementRecord("mine", edge, declined=True, reason="no"))
@@ -108,8 +145,9 @@ def test_register_operator_refuses_clashes_and_non_functions(registered):
     autospec.register_operator("mine", decline, replace=True)
     with pytest.raises(TypeError, match="must be callable"):
         autospec.register_operator("other", "not a function")
-    with pytest.raises(ValueError, match="non-empty string"):
-        autospec.register_operator("two words", decline)
+    for name in ("two words", "a:b", ""):
+        with pytest.raises(ValueError, match="non-empty string"):
+            autospec.register_operator(name, decline)
 
 
 def _rollouts() -> Rollouts:

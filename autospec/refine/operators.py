@@ -622,9 +622,9 @@ def register_operator(name: str, fn: Operator, *, replace: bool = False) -> Oper
     naming the operator. ``replace=True`` overrides an operator of the same name (built-in
     ones included); otherwise a name clash raises ``ValueError``.
     """
-    if not isinstance(name, str) or not name or name != name.strip() or " " in name:
+    if not isinstance(name, str) or not name or any(c in name for c in " :\t\n"):
         raise ValueError(f"register_operator: the name must be a non-empty string without "
-                         f"spaces, got {name!r}")
+                         f"spaces or colons, got {name!r}")
     if not callable(fn):
         raise TypeError(f"register_operator({name!r}): fn must be callable (graph, edge, "
                         f"rollouts, options) -> RefinedGraph, got {type(fn).__name__}")
@@ -636,17 +636,37 @@ def register_operator(name: str, fn: Operator, *, replace: bool = False) -> Oper
 
 
 def operator_names(names: Sequence[str]) -> tuple[str, ...]:
-    """``names`` as a tuple, checked: a list of registered operator names, each once."""
+    """``names`` checked and resolved: registered operator names, each once.
+
+    A name ``"module:op"`` imports ``module`` first (a module on the Python path that calls
+    :func:`register_operator` when imported, so that scenario files run from the command line
+    can name operators of one's own) and stands for the operator ``op`` it registers.
+    """
     if isinstance(names, str) or not all(isinstance(n, str) for n in names):
         raise ValueError(f"refinement operators must be a list of names, got {names!r}")
-    names = tuple(names)
-    unknown = [n for n in names if n not in OPERATORS]
+    resolved = []
+    for name in names:
+        module, sep, op = name.rpartition(":")
+        if sep:
+            import importlib
+
+            try:
+                importlib.import_module(module)
+            except ImportError as e:
+                raise ValueError(f"refinement operator {name!r}: cannot import {module!r} "
+                                 f"({e})") from None
+            if op not in OPERATORS:
+                raise ValueError(f"refinement operator {name!r}: importing {module!r} "
+                                 f"registered no operator {op!r}; registered: "
+                                 f"{list(OPERATORS)}")
+        resolved.append(op)
+    unknown = [n for n in resolved if n not in OPERATORS]
     if unknown:
         raise ValueError(f"unknown refinement operator(s) {unknown}; registered: "
                          f"{list(OPERATORS)} (add one with autospec.register_operator)")
-    if len(set(names)) != len(names):
+    if len(set(resolved)) != len(resolved):
         raise ValueError(f"refinement operators listed twice in {list(names)}")
-    return names
+    return tuple(resolved)
 
 
 def _checked(name: str, key: EdgeKey, result: Any) -> RefinedGraph:
