@@ -7,7 +7,7 @@ import math
 
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
@@ -131,7 +131,6 @@ def collector_rows(draw):
     return T, rows
 
 
-@settings(max_examples=60, deadline=None)
 @given(collector_rows())
 def test_a_collector_batch_yields_exactly_its_whole_episodes(batch):
     T, rows = batch
