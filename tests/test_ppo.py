@@ -197,15 +197,15 @@ def test_exploration_bonus_changes_what_the_critic_is_fitted_to() -> None:
 
     def learner(bonus: float) -> PPOLearner:
         cfg = PPOConfig.preset("fast", **SMALL, restart_after=0, give_up_after=0,
-                               explore_bonus=bonus, explore_cell=0.5)
+                               explore_bonus=bonus, explore_bonus_cell_side=0.5)
         return PPOLearner(cfg)
     off = learner(0.0).train(make_env, 2 * 2048, torch.Generator().manual_seed(0))
     on = learner(2.0).train(make_env, 2 * 2048, torch.Generator().manual_seed(0))
     assert off.info["cells_visited"] is None and on.info["cells_visited"] > 10
     # same first batch (same seed), but the critic fits the bonus: its loss differs
     assert on.info["last_losses"]["loss_critic"] != off.info["last_losses"]["loss_critic"]
-    with pytest.raises(ConfigError, match="explore_cell"):
-        PPOConfig.preset("fast", explore_cell=0.0)
+    with pytest.raises(ConfigError, match="explore_bonus_cell_side"):
+        PPOConfig.preset("fast", explore_bonus_cell_side=0.0)
     with pytest.raises(ConfigError, match="explore_bonus"):
         PPOConfig.preset("fast", explore_bonus=-1.0)
 

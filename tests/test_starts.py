@@ -128,5 +128,5 @@ def test_cell_draws_spread_over_where_training_has_been():
     assert far[0] < 0.05 and 0.4 < far[4] < 0.6
     with pytest.raises(ValueError, match="cells"):
         ExploringStarts(FixedSampler(ORIGIN), 0.5, cells=-1)
-    with pytest.raises(ConfigError, match="explore_cells"):
-        PPOConfig.preset("fast", explore_cells=-2)
+    with pytest.raises(ConfigError, match="explore_starts_cells_per_dim"):
+        PPOConfig.preset("fast", explore_starts_cells_per_dim=-2)

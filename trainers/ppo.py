@@ -220,8 +220,10 @@ class PPOLearner:
         cfg, clock = self.config, Clock()
         env = make_env(cfg.num_envs)
         env.set_seed(draw_seed(generator))
-        starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
-        counts = VisitCounts(cfg.explore_cell, cfg.explore_bonus) if cfg.explore_bonus else None
+        starts = ExploringStarts.install(env, cfg.explore_starts,
+                                         cfg.explore_starts_cells_per_dim)
+        counts = (VisitCounts(cfg.explore_bonus_cell_side, cfg.explore_bonus)
+                  if cfg.explore_bonus else None)
         obs_dim, action_dim = env_dims(env)
         bounds = observation_bounds(env) if cfg.normalize_observations else None
         actor = self.build_policy(obs_dim, action_dim, bounds)
