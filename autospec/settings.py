@@ -41,12 +41,18 @@ class ConfigError(ValueError):
     be missing when the config is built in code.
     """
 
-    def __init__(self, problem: str, key: str | None = None, where: str | None = None) -> None:
-        self.problem, self.key, self.where = problem, key, where
-        loc = where or ""
-        if key:
-            loc = f"{loc}.{key}" if loc.endswith("]") else (f"{loc}: {key}" if loc else key)
-        super().__init__(f"{loc}: {problem}" if loc else problem)
+    def __init__(self, problem: str, key: str | None = None, where: str | None = None,
+                 owner: str | None = None) -> None:
+        self.problem, self.key, self.where, self.owner = problem, key, where, owner
+        if where:
+            loc = f"{where}.{key}" if key and where.endswith("]") else \
+                (f"{where}: {key}" if key else where)
+            text = f"{loc}: {problem}"
+        elif key:
+            text = f"{owner}.{key} {problem}" if owner else f"{key}: {problem}"
+        else:
+            text = problem
+        super().__init__(text)
 
     def located(self, where: str) -> "ConfigError":
         """The same error, placed in ``where`` (kept when it already names a place)."""
@@ -231,7 +237,7 @@ class ConfigBase:
                 object.__setattr__(self, f.name, v)
             problem = _problem(v, f.metadata)
             if problem:
-                raise ConfigError(problem, f.name)
+                raise ConfigError(problem, f.name, owner=type(self).__name__)
 
     @classmethod
     def preset(cls: type[C], name: str, **overrides: Any) -> C:

@@ -49,6 +49,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import Compose, EnvBase, StepCounter, Transform, TransformedEnv
 
+from autospec.settings import ConfigBase, setting
 from autospec.specs import EVERYTHING, Region, SpecError
 
 from .geodesic import GeodesicField, geodesic_field
@@ -155,44 +156,28 @@ def target_anchor(target: Region, state_dim: int) -> torch.Tensor:
 
 
 @dataclass(frozen=True)
-class EdgeReward:
-    """Shaped reward of an edge task (see the module docstring for the formula)."""
+class EdgeReward(ConfigBase):
+    """Shaped reward of an edge task (see the module docstring for the formula); the scenario
+    file's ``[reward]`` table."""
 
-    scale: float | None = None
+    scale: float | None = setting(None, gt=0)
     """Robustness at which the target term saturates at ±1; None: the state box diameter."""
     success_bonus: float = 1.0
     """Added on the step that reaches the target (safely)."""
     violation_penalty: float | None = None
     """Subtracted on the step that leaves the safety region; None: the horizon."""
-    shaping: str = "distance"
+    shaping: str = setting("distance", choices=SHAPINGS)
     """"distance" (the target robustness after each step, DiRL's), "progress" (its change
     over the step: potential-based, detours are not penalised) or "geodesic" ("distance" with
     the length of the shortest path through free and safe space instead of the straight
     line; rooms worlds only, see `autospec.envs.geodesic`)."""
-    geodesic_cell: float = 0.25
+    geodesic_cell: float = setting(0.25, gt=0)
     """Grid cell side of the "geodesic" distance, in state units (resolves passages about
     two cells wide)."""
-    geodesic_clearance: float = 0.5
+    geodesic_clearance: float = setting(0.5, ge=0)
     """Steps closer than this to a wall or the safe set's edge count up to 4x their length in
     the "geodesic" distance (`GeodesicField`'s ``clearance``): paths keep off corners and
     slivers."""
-
-    def __post_init__(self) -> None:
-        if self.shaping not in SHAPINGS:
-            raise ValueError(f"EdgeReward.shaping must be one of {list(SHAPINGS)}, got "
-                             f"{self.shaping!r}")
-        if not (math.isfinite(self.geodesic_cell) and self.geodesic_cell > 0):
-            raise ValueError(f"EdgeReward.geodesic_cell must be a positive finite number, got "
-                             f"{self.geodesic_cell}")
-        if not (math.isfinite(self.geodesic_clearance) and self.geodesic_clearance >= 0):
-            raise ValueError(f"EdgeReward.geodesic_clearance must be a finite number >= 0, got "
-                             f"{self.geodesic_clearance}")
-        if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
-            raise ValueError(f"EdgeReward.scale must be a positive finite number, got {self.scale}")
-        for what in ("success_bonus", "violation_penalty"):
-            v = getattr(self, what)
-            if v is not None and not math.isfinite(v):
-                raise ValueError(f"EdgeReward.{what} must be finite, got {v}")
 
 
 def finite_bounds(spec: TensorSpec | None) -> tuple[torch.Tensor, torch.Tensor] | None:

@@ -168,7 +168,7 @@ def test_reward_parameters_are_used_and_checked():
     env = edge_env(n=1, target=NOTHING, reward=EdgeReward(scale=10.0, success_bonus=0.0,
                                                           violation_penalty=3.0))
     assert env.rollout(1, Constant([0.0, 0.0]))["next", "reward"].item() == -1.0
-    with pytest.raises(ValueError, match="scale must be a positive"):
+    with pytest.raises(ValueError, match="scale must be > 0"):
         EdgeReward(scale=0.0)
 
 

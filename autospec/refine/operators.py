@@ -59,6 +59,7 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 import torch
 
+from autospec.settings import ConfigBase, ConfigError, setting
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey, Vertex
 from autospec.specs.hull import convex_hull
 from autospec.specs.regions import Complement, Intersection, Polytope, Region
@@ -75,57 +76,52 @@ OPERATOR_ORDER: tuple[str, ...] = ("seq", "add", "past", "or")
 
 
 @dataclass(frozen=True)
-class RefineOptions:
-    """Knobs of the refinement operators (every field is also a keyword override)."""
+class RefineOptions(ConfigBase):
+    """Knobs of the refinement operators (every field is also a keyword override); the
+    scenario file's ``[search.refinement]`` table."""
 
-    k: int = 2
+    k: int = setting(2, ge=1)
     """AvoidRefine: last ``k`` states of each violating rollout form the removed hull (1..3)"""
-    margin: float = 1e-3
-    """hull facets are pushed outwards by ``margin * scale`` (> 0: samples count as inside)"""
-    thickness: float = 1e-2
+    margin: float = setting(1e-3, gt=0)
+    """hull facets are pushed outwards by ``margin * scale``, ``scale`` the rollouts' extent
+    (> 0: samples count as inside; sound: hulls are intersected with, or removed from, the
+    original region)"""
+    thickness: float = setting(1e-2, gt=0)
     """degenerate hulls get half-width ``thickness * scale`` along directions not spanned"""
-    dims: tuple[int, ...] | None = None
+    dims: tuple[int, ...] | None = setting(None, ge=0)
     """state dims for hulls and the SVM; ``None``: the refined region's own dims"""
-    max_start_covered: float = 0.5
+    max_start_covered: float = setting(0.5, ge=0, le=1)
     """AvoidRefine declines when the removed hull holds more than this fraction of the
     rollouts' start states (the edge would start unsafe)"""
-    svm_C: float = 1.0
+    svm_C: float = setting(1.0, gt=0)
     """PastRefine: SVM hinge weight ``C``"""
     svm_class_weight: str | tuple[float, float] | None = "balanced"
     """PastRefine: SVM class weights (``"balanced"`` handles success/failure imbalance)"""
     svm_solvers: tuple[str, ...] = DEFAULT_SOLVERS
     """PastRefine: cvxpy solvers tried in order"""
-    min_balanced_accuracy: float = 0.6
+    min_balanced_accuracy: float = setting(0.6, ge=0, le=1)
     """PastRefine declines below this balanced training accuracy (mean of the success and
     failure recalls; 0.5 is chance)"""
-    min_failed_removed: float = 0.25
+    min_failed_removed: float = setting(0.25, ge=0, le=1)
     """PastRefine declines when the kept side removes fewer than this fraction of the failed
     start states (the restriction would change little)"""
-    min_success_kept: float = 0.5
+    min_success_kept: float = setting(0.5, ge=0, le=1)
     """PastRefine declines when the kept side holds fewer than this fraction of the
     successful start states"""
     or_parents: tuple[str, ...] | None = None
     """OrRefine: use only these other parents of the target (``None``: all)"""
 
     def __post_init__(self) -> None:
-        if int(self.k) != self.k or self.k < 1:
-            raise ValueError(f"RefineOptions.k must be an integer >= 1, got {self.k}")
-        if not (self.margin > 0 and self.thickness > 0):
-            raise ValueError(f"RefineOptions.margin and .thickness must be > 0, got "
-                             f"{self.margin}, {self.thickness}")
-        for name in ("max_start_covered", "min_balanced_accuracy", "min_failed_removed",
-                     "min_success_kept"):
+        for name in ("dims", "svm_solvers", "or_parents"):  # any sequence given in code
             v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"RefineOptions.{name} must be in [0, 1], got {v}")
+            if v is not None and not isinstance(v, (str, tuple)):
+                object.__setattr__(self, name, tuple(v))
         if self.dims is not None:
             object.__setattr__(self, "dims", tuple(int(d) for d in self.dims))
-            if not self.dims or len(set(self.dims)) != len(self.dims) or min(self.dims) < 0:
-                raise ValueError(f"RefineOptions.dims must be distinct non-negative indices, "
-                                 f"got {self.dims}")
-        object.__setattr__(self, "svm_solvers", tuple(self.svm_solvers))
-        if self.or_parents is not None:
-            object.__setattr__(self, "or_parents", tuple(self.or_parents))
+        super().__post_init__()
+        if self.dims is not None and (not self.dims or len(set(self.dims)) != len(self.dims)):
+            raise ConfigError(f"must be distinct non-negative indices, got {self.dims}", "dims",
+                              owner="RefineOptions")
 
     def updated(self, **overrides: Any) -> "RefineOptions":
         """A copy with some fields replaced (unknown names raise ``TypeError``)."""
