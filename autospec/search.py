@@ -26,10 +26,12 @@ import heapq
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart
 from autospec.envs.samplers import StartSampler, StateSetSampler
+from autospec.refine.operators import OPERATOR_ORDER, OPERATORS, RefineOptions
+from autospec.settings import ConfigBase, setting
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
@@ -38,46 +40,38 @@ __all__ = ["SearchConfig", "EdgeRecord", "RefinementAttempt", "PassResult", "Sea
 
 
 @dataclass(frozen=True)
-class SearchConfig:
+class SearchConfig(ConfigBase):
     """Search settings (the scenario file's ``[search]`` table)."""
 
-    edge_budget: int = 200_000
+    edge_budget: int = setting(200_000, gt=0)
     """env frames a learner may spend on one edge"""
-    eval_episodes: int = 500
+    eval_episodes: int = setting(500, gt=0)
     """evaluation episodes per edge (one batched rollout)"""
-    final_episodes: int = 500
+    final_episodes: int = setting(500, gt=0)
     """episodes for the end-to-end evaluation of the composed policy"""
-    threshold: float = 0.9
+    threshold: float = setting(0.9, gt=0, le=1)
     """an edge below this success probability is refined (when ``refine``)"""
     refine: bool = True
-    """AutoSpec (True) or plain DiRL (False)"""
-    max_refinements: int = 6
+    """AutoSpec (true) or plain DiRL (false)"""
+    max_refinements: int = setting(6, ge=0)
     """accepted refinements per run, at most"""
-    avoid_k: int = 2
-    """AvoidRefine: how many last states of each violating rollout form the avoid hull"""
-    hull_margin: float = 0.05
-    """refinement hulls grow by this fraction of the rollouts' extent (sound: they are
-    intersected with, or removed from, the original region; tight hulls make poor targets)"""
-    min_improvement: float = 0.05
+    min_improvement: float = setting(0.05, ge=0, le=1)
     """when no candidate reaches the threshold, keep the best only if it beats the unrefined
     edge by this much (smaller gains are evaluation noise)"""
-    workers: int = 1
+    workers: int = setting(1, ge=1)
     """processes that learn edges ahead of the search, one core each (1: none, everything in
     the main process); results do not depend on it (``autospec/pool.py``)"""
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
+    operators: tuple[str, ...] = setting(OPERATOR_ORDER, choices=tuple(OPERATORS))
+    """the refinement operators tried on a hard edge, in this order"""
+    refinement: RefineOptions = RefineOptions(margin=0.05)
+    """the operators' settings (the ``[search.refinement]`` table); hulls grow by
+    ``margin`` = 5% of the rollouts' extent here (tight hulls make poor targets)"""
 
-    @staticmethod
-    def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
-        known = set(SearchConfig.__dataclass_fields__)
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{path}: unknown key(s) {unknown}; known: {sorted(known)}")
-        return SearchConfig(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+    RENAMED: ClassVar[dict[str, str]] = {"avoid_k": "[search.refinement].k",
+                                         "hull_margin": "[search.refinement].margin"}
 
 
 @dataclass
@@ -288,7 +282,7 @@ class Search:
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
                 start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
-        from autospec.refine import RefineOptions, Rollouts, candidates
+        from autospec.refine import Rollouts, candidates
 
         accepted = sum(a.accepted for a in self.refinements)
         if accepted >= self.config.max_refinements:
@@ -298,7 +292,7 @@ class Search:
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         rollouts = Rollouts.from_episodes(out.evaluation.episodes)
         best: RefinementAttempt | None = None
-        options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
+        options = self.config.refinement
         cands = list(candidates(graph, edge.key, rollouts, options))
         own = self._arrived(out)             # the refined edge's tightened copies start from it
         refined = None if own is None else (edge.key, own)
