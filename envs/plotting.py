@@ -17,6 +17,7 @@ one coordinate) by a filled contour of ``region.contains`` on a grid. An avoid r
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -40,7 +41,7 @@ from autospec.specs import (
 
 from .layouts import RoomsLayout
 
-__all__ = ["ORIGINAL_STYLE", "REFINED_STYLE", "draw_layout", "draw_region", "draw_regions",
+__all__ = ["ORIGINAL_STYLE", "REFINED_STYLE", "draw_arm_world", "draw_layout", "draw_region", "draw_regions",
            "draw_trajectories", "plot_rooms", "polygon_vertices", "save_figure"]
 
 ORIGINAL_STYLE: dict = {"alpha": 0.35, "linewidth": 1.5, "linestyle": "-", "hatch": None,
@@ -351,3 +352,46 @@ def plot_rooms(layout: RoomsLayout, *, regions: Mapping[str, Region] | None = No
 def save_figure(fig: Figure, path, *, dpi: int = 120) -> None:
     """Save ``fig`` (PNG/PDF/SVG by the path's extension)."""
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
+
+
+def _box_edges(lo: Any, hi: Any) -> list[list[tuple[float, float, float]]]:
+    import itertools
+
+    corners = list(itertools.product(*zip(lo, hi)))
+    return [[a, b] for a, b in itertools.combinations(corners, 2)
+            if sum(x != y for x, y in zip(a, b)) == 1]
+
+
+def draw_arm_world(ax: Axes | None = None, *, regions: Mapping | None = None,
+                   refined: Mapping | None = None, trajectories: Any = None, success: Any = None,
+                   title: str | None = None, **_: Any) -> Figure:
+    """3-D picture of an arm world: region boxes (original solid, refined dashed) and the
+    end-effector trajectories coloured by success."""
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the "3d" projection)
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    if ax is None:
+        ax = Figure(figsize=(6.5, 6)).add_subplot(projection="3d")
+    fig = ax.figure
+    palette = {"WALL": "0.3", "RED": "tab:red", "GREEN": "tab:green", "START": "tab:blue"}
+    for style, group in (("-", regions or {}), ("--", refined or {})):
+        for name, region in group.items():
+            lo, hi = region.bounding_box()
+            if len(lo) != 3 or not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+                continue
+            col = palette.get(name, "black" if style == "--" else "tab:purple")
+            ax.add_collection3d(Line3DCollection(_box_edges(lo, hi), colors=col,
+                                                 linestyles=style, linewidths=1.2))
+            ax.text(*hi, name, color=col, fontsize=8)
+    if trajectories is not None:
+        S = np.asarray(trajectories, dtype=float)
+        ok = np.ones(len(S), bool) if success is None else np.asarray(success, bool)
+        for i in range(min(len(S), 60)):
+            ax.plot(S[i, :, 0], S[i, :, 1], S[i, :, 2], lw=0.7, alpha=0.6,
+                    color="tab:green" if ok[i] else "tab:red")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    if title:
+        ax.set_title(title)
+    return fig

@@ -85,25 +85,25 @@ def test_default_scenario_parses():
 
 
 @pytest.mark.parametrize("change,message", [
-    (("kind = \"rooms\"", "kind = \"mars\""), r"\[env\].kind: expected one of"),
+    (("kind = \"rooms\"", "kind = \"mars\""), r"\[env\].kind: must be one of"),
     (("G = { box = [[23, 23], [25, 25]] }", "G = { box = [[23, 23], [25]] }"),
      r"\[regions\].G.box\[1\]: expected 2 numbers"),
     (("G = { box", "G = { boks"), r"\[regions\].G: unknown key"),
     (("formula = \"achieve M;", "formula = \"achieve Q;"), "unknown region 'Q'"),
-    (("threshold = 0.8", "treshold = 0.8"), r"\[search\]: unknown key"),
+    (("threshold = 0.8", "treshold = 0.8"), r"\[search\]: unknown key 'treshold'; did you mean 'threshold'"),
     (("num_envs = 64", "num_envs = \"many\""), r"\[train\]"),
     (("start = \"S\"", "start = \"NOPE\""), r"\[env\].start: unknown region 'NOPE'"),
     (("[spec]", "[spec"), "invalid TOML"),
-    (("layout = \"nine_rooms\"", "layout = \"ten_rooms\""), "unknown rooms layout"),
+    (("layout = \"nine_rooms\"", "layout = \"ten_rooms\""), r"\[env\].layout: must be one of"),
     (("SAFE = { expr = \"!L\" }", "SAFE = { expr = \"!L &\" }"), r"\[regions\].SAFE.expr"),
-    (("[train]", "[reward]\npenalty = 3\n[train]"), r"\[reward\].penalty: unknown key"),
+    (("[train]", "[reward]\npenalty = 3\n[train]"), r"\[reward\]: unknown key 'penalty'"),
     (("[train]", "[reward]\nsuccess_bonus = \"big\"\n[train]"),
      r"\[reward\].success_bonus: expected a number"),
-    (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\]: EdgeReward.scale must be"),
+    (("[train]", "[reward]\nscale = 0\n[train]"), r"\[reward\].scale: must be > 0"),
     (("[train]", "[reward]\nshaping = \"geodesic\"\ngeodesic_cell = 0\n[train]"),
-     r"\[reward\]: EdgeReward.geodesic_cell must be"),
+     r"\[reward\].geodesic_cell: must be > 0"),
     (("[train]", "[reward]\nshaping = \"sparse\"\n[train]"),
-     r"\[reward\].shaping: expected one of \['distance', 'progress', 'geodesic'\]"),
+     r"\[reward\].shaping: must be one of distance, progress, geodesic"),
 ])
 def test_bad_scenarios_name_file_key_and_problem(change, message):
     old, new = change
@@ -124,15 +124,15 @@ def test_shipped_scenarios_parse_and_compile(name):
     sc = load_scenario(name, seed=1)
     g = sc.graph
     assert g.finals and g.edges
-    g.check_state_dim(3 if sc.env["kind"] in ("panda", "point3d") else 2)
-    assert sc.env["start"] in sc.regions
+    g.check_state_dim(sc.env.state_dim)
+    assert sc.env.start_region in sc.regions
 
 
 ARM = """
 [env]
 kind = "point3d"
 start = "START"
-wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]
+wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]
 [regions]
 START = { box = [[-0.12, -0.10, 0.14], [0.12, -0.06, 0.18]] }
 [spec]
@@ -150,9 +150,9 @@ def test_arm_scenarios_set_the_wall_and_override_the_builtin_regions():
     assert sc.regions["RED"].region == builtin.regions["RED"]      # the rest: built in
     env = sc.world().make_base_env(2)
     assert env.params.wall.hi[0] == 0.08                           # the physics uses it too
-    assert parse_scenario(ARM.replace("wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]\n", "")
+    assert parse_scenario(ARM.replace("wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]\n", "")
                           ).regions["WALL"].region == builtin.regions["WALL"]
-    for bad in ("wall = [[0, 0], [1, 1]]", "wall = \"high\""):
-        with pytest.raises(SpecError, match=r"arm.toml.*\[env\].wall"):
-            parse_scenario(ARM.replace("wall = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]", bad),
+    for bad in ("wall_box = [[0, 0], [1, 1]]", "wall_box = \"high\"", "wall = [[0, 0, 0], [1, 1, 1]]"):
+        with pytest.raises(SpecError, match=r"arm.toml: \[env\].*wall"):
+            parse_scenario(ARM.replace("wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]", bad),
                            "arm.toml")

@@ -1,0 +1,246 @@
+"""The scenario file's ``[env]`` table (:class:`EnvConfig`) and the world it builds.
+
+:func:`build_world` takes the table, the named regions and the edge reward (not a whole
+scenario), so this module sits below :mod:`autospec.scenario`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+
+from autospec.envs.edge_task import EdgeReward
+from autospec.envs.layouts import LAYOUTS
+from autospec.envs.samplers import RegionSampler
+from autospec.settings import ConfigBase, ConfigError, setting
+from autospec.specs import Box, Named, SpecError
+from autospec.world import World
+
+if TYPE_CHECKING:
+    from autospec.envs.layouts import RoomsLayout
+
+__all__ = ["EnvConfig", "DoorConfig", "ENV_KINDS", "STATE_DIMS", "layout_for", "base_regions",
+           "arm_default_regions", "build_world"]
+
+ENV_KINDS = ("rooms", "gridworld100", "point3d", "panda")
+"""the world kinds ``[env].kind`` names"""
+STATE_DIMS = {"rooms": 2, "gridworld100": 2, "point3d": 3, "panda": 3}
+"""the dimension of each kind's state, the vector regions talk about"""
+ARM_DEFAULT_REGIONS = ("START", "RED", "GREEN")
+"""panda_wall regions a point3d/panda scenario may define itself (else the built-in ones)"""
+
+_ROOMS = ("rooms",)
+_ARM = ("point3d", "panda")
+RoomPair = tuple[tuple[int, int], tuple[int, int]]
+Corners3 = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class DoorConfig(ConfigBase):
+    """One door of a custom rooms layout (an inline table of ``[env].doors``)."""
+
+    rooms: RoomPair
+    """the two adjacent rooms the door joins, ``[[row, col], [row, col]]``"""
+    width: float | None = setting(None, gt=0)
+    """the door's width (none: the layout's ``door_width``)"""
+    offset: float = 0.0
+    """shift of the door along its wall from the wall's middle, in state units"""
+
+
+@dataclass(frozen=True)
+class EnvConfig(ConfigBase):
+    """The world a scenario runs in (the scenario file's ``[env]`` table).
+
+    Keys marked with a kind belong to worlds of that kind only.
+    """
+
+    kind: str = setting(choices=ENV_KINDS)
+    """the world: rooms (DiRL's rooms, a built-in or custom layout), gridworld100 (a random
+    10x10 rooms maze, drawn from the run seed), point3d or panda (the panda_wall arm task:
+    a point mass, or PyBullet's Panda arm)"""
+    start: str | None = None
+    """the region where episodes begin (required for rooms; else ``"START"``)"""
+    edge_horizon: int = setting(20, gt=0)
+    """steps allowed for one edge"""
+    task_horizon: int = setting(150, gt=0)
+    """steps allowed for the whole task when the composed policy is evaluated"""
+    layout: str | None = setting(None, choices=tuple(LAYOUTS), kinds=_ROOMS)
+    """a built-in layout (none: a custom ``rows`` x ``cols`` one)"""
+    rows: int = setting(3, gt=0, kinds=_ROOMS)
+    """custom layout: rows of rooms"""
+    cols: int = setting(3, gt=0, kinds=_ROOMS)
+    """custom layout: columns of rooms"""
+    room_size: float = setting(8.0, gt=0, kinds=_ROOMS)
+    """custom layout: side of a room (walls included), in state units"""
+    wall_thickness: float = setting(2.0, gt=0, kinds=_ROOMS)
+    """custom layout: thickness of the walls between rooms"""
+    door_width: float = setting(2.0, gt=0, kinds=_ROOMS)
+    """custom layout: width of every door"""
+    blocked: tuple[RoomPair, ...] = setting((), kinds=_ROOMS)
+    """doors to close, each by its two rooms: ``[[[r, c], [r, c]], ...]``"""
+    doors: tuple[DoorConfig, ...] = setting((), kinds=_ROOMS)
+    """doors with their own width or offset: ``[{ rooms = [[r, c], [r, c]], width = 1.0,
+    offset = 0.0 }, ...]``"""
+    action_noise: float = setting(0.0, ge=0, lt=1, kinds=_ROOMS)
+    """std of the Gaussian actuation noise, in action units"""
+    seed: int | None = setting(None, ge=0, kinds=("gridworld100",))
+    """the maze instance (none: the run's seed)"""
+    wall_box: Corners3 | None = setting(None, kinds=_ARM)
+    """the invisible wall, ``[[x, y, z], [x, y, z]]`` (lower and upper corner, metres; none:
+    panda_wall's)"""
+
+    RENAMED: ClassVar[dict[str, str]] = {
+        "wall": "wall_thickness (rooms) or wall_box (point3d, panda)"}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.kind == "rooms" and self.start is None:
+            raise ConfigError("missing: name the region where episodes begin", "start")
+        custom = ("rows", "cols", "room_size", "wall_thickness", "door_width")
+        if self.layout is not None:
+            given = [n for n in custom if getattr(self, n) != _FIELD_DEFAULTS[n]]
+            if given:
+                raise ConfigError(f"a built-in layout has its own geometry; drop {given} or "
+                                  f"the layout", "layout")
+        if self.wall_box is not None:
+            lo, hi = self.wall_box
+            if not all(a <= b for a, b in zip(lo, hi)):
+                raise ConfigError(f"the lower corner must not exceed the upper one, got "
+                                  f"{[list(lo), list(hi)]}", "wall_box")
+
+    @property
+    def start_region(self) -> str:
+        """The name of the region where episodes begin."""
+        return self.start if self.start is not None else "START"
+
+    @property
+    def state_dim(self) -> int:
+        return STATE_DIMS[self.kind]
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], path: str | None = None,
+                  base: "EnvConfig | None" = None) -> "EnvConfig":
+        """As :meth:`ConfigBase.from_dict`, and keys of another kind's worlds are refused."""
+        cfg = super().from_dict(d, path, base)
+        by_name = {f.name: f for f in cls.__dataclass_fields__.values()}
+        for key in d:
+            kinds = by_name[key].metadata.get("kinds")
+            if kinds and cfg.kind not in kinds:
+                raise ConfigError(f"only for kind {' or '.join(kinds)} (this world is "
+                                  f"{cfg.kind!r})", key, path)
+        return cfg
+
+
+_FIELD_DEFAULTS = {f.name: f.default for f in EnvConfig.__dataclass_fields__.values()}
+
+
+@lru_cache(maxsize=32)
+def _gridworld(seed: int):
+    from autospec.envs.gridworld100 import generate_gridworld100
+
+    return generate_gridworld100(seed)
+
+
+def layout_for(env: EnvConfig, source: str, seed: int = 0) -> "RoomsLayout | None":
+    """The rooms layout of a rooms-like world (None for other kinds)."""
+    from autospec.envs.layouts import Door, RoomsLayout, door_key, get_layout
+
+    if env.kind == "gridworld100":
+        return _gridworld(env.seed if env.seed is not None else seed).layout
+    if env.kind != "rooms":
+        return None
+    try:
+        if env.layout is not None:
+            base = get_layout(env.layout)
+        else:
+            base = RoomsLayout(rows=env.rows, cols=env.cols, room_size=env.room_size,
+                               wall=env.wall_thickness, door_width=env.door_width, name="custom")
+        blocked = tuple(door_key(a, b) for a, b in env.blocked)
+        doors = tuple(Door(door_key(*d.rooms), d.width if d.width is not None else
+                           base.door_width, d.offset) for d in env.doors)
+        if blocked or doors:
+            base = RoomsLayout(rows=base.rows, cols=base.cols, room_size=base.room_size,
+                               wall=base.wall, door_width=base.door_width,
+                               doors=base.doors + doors, blocked=base.blocked + blocked,
+                               name=base.name)
+        return base
+    except (SpecError, ValueError) as e:
+        raise SpecError(f"[env]: bad layout ({getattr(e, 'message', e)})", source=source) \
+            from None
+
+
+def base_regions(env: EnvConfig, seed: int = 0) -> dict[str, Named]:
+    """Regions the environment itself provides (gridworld100's blocks, panda_wall's WALL)."""
+    if env.kind == "gridworld100":
+        return dict(_gridworld(env.seed if env.seed is not None else seed).regions)
+    if env.kind in _ARM:
+        return {"WALL": Named("WALL", _arm_wall(env))}
+    return {}
+
+
+def arm_default_regions(env: EnvConfig) -> dict[str, Named]:
+    """The built-in ``START``, ``RED``, ``GREEN`` of panda_wall (for point3d/panda scenarios
+    whose ``[regions]`` table leaves them out); ``{}`` for other kinds."""
+    if env.kind not in _ARM:
+        return {}
+    from autospec.envs.panda import panda_wall_task
+
+    task = panda_wall_task()
+    regions = {**task.regions, "START": task.start}
+    return {n: Named(n, regions[n]) for n in ARM_DEFAULT_REGIONS}
+
+
+def _arm_wall(env: EnvConfig) -> Box:
+    """``[env].wall_box`` as a Box (default: panda_wall's WALL)."""
+    if env.wall_box is None:
+        from autospec.envs.panda import panda_wall_task
+
+        return panda_wall_task().regions["WALL"]
+    lo, hi = env.wall_box
+    return Box(list(lo), list(hi))
+
+
+def build_world(env: EnvConfig, regions: Mapping[str, Named], reward: EdgeReward = EdgeReward(),
+                seed: int = 0, source: str = "<scenario>") -> World:
+    """The world of an ``[env]`` table with its named ``regions`` (gridworld100 draws its
+    layout from ``[env].seed``, else from ``seed``)."""
+    start_name = env.start_region
+    if start_name not in regions:
+        raise SpecError(f"[env].start: unknown region {start_name!r}; defined: "
+                        f"{sorted(regions)}", source=source)
+    regions = dict(regions)
+    if env.kind in ("rooms", "gridworld100"):
+        from autospec.envs.layouts import MAX_STEP
+        from autospec.envs.plotting import plot_rooms
+        from autospec.envs.rooms import RoomsEnv
+
+        layout = layout_for(env, source, seed)
+        if env.kind == "gridworld100":
+            regions = {**base_regions(env, seed), **regions}
+        initial = RegionSampler(regions[start_name].region, 2)
+        noise = env.action_noise
+
+        def make_rooms(n: int) -> Any:
+            return RoomsEnv(layout, n, start_sampler=initial, action_noise=noise)
+
+        def draw(ax=None, **kw: Any) -> Any:
+            return plot_rooms(layout, ax=ax, **kw)
+
+        return World(f"{env.kind}:{layout.name}", make_rooms, initial, 2, env.edge_horizon,
+                     env.task_horizon, tuple(regions.items()), draw, reward,
+                     free_boxes=layout.free_boxes(), max_step=MAX_STEP)
+    from autospec.envs.panda import make_panda_wall_env
+    from autospec.envs.plotting import draw_arm_world
+
+    backend = "pybullet" if env.kind == "panda" else "point3d"
+    initial = RegionSampler(regions[start_name].region, 3)
+    wall = regions["WALL"].region
+
+    def make_arm(n: int) -> Any:
+        e = make_panda_wall_env(n, backend=backend, wall=wall)
+        e.set_start_sampler(initial)
+        return e
+
+    return World(env.kind, make_arm, initial, 3, env.edge_horizon, env.task_horizon,
+                 tuple(regions.items()), draw_arm_world, reward)
