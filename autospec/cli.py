@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
+import os
 import sys
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 __all__ = ["main"]
+
+MAX_SEED = 2**32 - 1
+"""the largest run seed (seeds are 32-bit: every random draw of a run derives from one)"""
 
 BENCHMARKS: dict[str, str] = {
     "semantics": "benchmarks.bench_semantics",
@@ -27,6 +32,22 @@ def _default_out(scenario_name: str, seed: int, variant: str) -> Path:
     return Path("runs") / scenario_name / f"{variant}-seed{seed}"
 
 
+def _seed(text: str) -> int:
+    """``--seed``: an integer in [0, MAX_SEED] (argparse reports the error, exit 2)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= seed <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must lie in [0, {MAX_SEED}], got {seed}")
+    return seed
+
+
+def _fail(command: str, message: Any) -> int:
+    print(f"autospec {command}: {message}", file=sys.stderr)
+    return 2
+
+
 def _load(args: argparse.Namespace, command: str):
     """The scenario named on the command line, or None after printing why it cannot load."""
     from autospec.scenario import load_scenario
@@ -35,8 +56,58 @@ def _load(args: argparse.Namespace, command: str):
     try:
         return load_scenario(args.scenario, seed=args.seed)
     except SpecError as e:
-        print(f"autospec {command}: {e}", file=sys.stderr)
+        _fail(command, e)
         return None
+
+
+def _out_problem(out: Path) -> str | None:
+    """Why ``out`` cannot be an output folder (a file, unwritable), or None; creates nothing."""
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"--out {out}: {probe} is a file, not a folder"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"--out {out}: {probe} is not writable"
+    return None
+
+
+def _make_out(out: Path) -> str | None:
+    """Create the output folder; why it cannot be, or None."""
+    problem = _out_problem(out)
+    if problem is None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            problem = f"--out {out}: cannot create it ({e.strerror or e})"
+    return problem
+
+
+def _resumable(out: Path, resume: bool) -> str | None:
+    """Why the run cannot start in ``out`` (an earlier run without --resume, a corrupt
+    run.json with it), or None."""
+    state = out / "run.json"
+    if not state.exists():
+        return None
+    if not resume:
+        return f"{out} already holds a run; pass --resume to continue it or choose another --out"
+    try:
+        info = json.loads(state.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return (f"{state} is corrupt ({e}); it cannot be resumed: move it away to start "
+                f"afresh, or choose another --out")
+    if not isinstance(info, dict):
+        return f"{state} is corrupt (not a JSON object); it cannot be resumed"
+    return None
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -51,16 +122,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if sys.stderr.isatty():  # progress bars for people, not for logs
         scenario = dataclasses.replace(scenario, train=scenario.train.replace(progress_bar=True))
-    if args.workers is not None:
-        if args.workers < 1:
-            print(f"autospec run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
-            return 2
-        scenario = dataclasses.replace(scenario, search=dataclasses.replace(
-            scenario.search, workers=args.workers))
+    workers = args.workers if args.workers is not None else scenario.search.workers
+    if workers < 1:
+        return _fail("run", f"--workers must be >= 1, got {workers}")
+    if workers > _cpu_count():
+        print(f"autospec run: warning: {workers} workers on {_cpu_count()} CPUs; using "
+              f"{_cpu_count()}", file=sys.stderr)
+        workers = _cpu_count()
+    scenario = dataclasses.replace(scenario, search=dataclasses.replace(
+        scenario.search, workers=workers))
     refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")
     out = Path(args.out) if args.out else _default_out(scenario.name, args.seed, variant)
+    problem = _out_problem(out) or _resumable(out, args.resume) or _make_out(out)
+    if problem:
+        return _fail("run", problem)
+    # the logger's folder is named after the run inside OUT/logs (the name cannot hold a path)
     tracker = make_tracker(args.logger, out, f"{scenario.name}-{variant}-seed{args.seed}",
                            {"scenario": scenario.name, "seed": args.seed, "variant": variant,
                             "search": scenario.search.to_dict(),
@@ -84,8 +162,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             result = outcome.result
         tracker.images(figures)
     except RunExistsError as e:
-        print(f"autospec run: {e}", file=sys.stderr)
-        return 2
+        return _fail("run", e)
+    except KeyboardInterrupt:
+        print(f"autospec run: interrupted; the state is saved in {out}; continue with "
+              f"--resume", file=sys.stderr)
+        return 130
     finally:
         tracker.close()
     print_summary(result, out, figures)
@@ -93,21 +174,55 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    if args.format:
+        from autospec.scenario_reference import reference_markdown
+
+        print(reference_markdown(), end="")
+        return 0
+    if args.scenario is None:
+        return _fail("show", "name a scenario (or pass --format for the file format)")
     from autospec.plots import show_scenario
 
     scenario = _load(args, "show")
     if scenario is None:
         return 2
     out = Path(args.out) if args.out else Path("runs") / scenario.name / "show"
+    problem = _make_out(out)
+    if problem:
+        return _fail("show", problem)
     for line in show_scenario(scenario, out):
         print(line)
     return 0
 
 
+def _result_problem(run_dir: Path) -> str | None:
+    """Why ``run_dir`` holds no readable result.json, or None."""
+    path = run_dir / "result.json"
+    if not path.is_file():
+        return f"{run_dir} has no result.json (is the run finished?)"
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return f"{path} is corrupt ({e})"
+    missing = [k for k in ("scenario", "seed", "success_probability", "env_steps")
+               if not isinstance(result, dict) or k not in result]
+    if missing:
+        return f"{path} is not a run's result (missing {missing})"
+    return None
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from autospec.plots import compare_runs
 
-    paths = compare_runs([Path(d) for d in args.dirs], Path(args.out))
+    dirs = [Path(d) for d in args.dirs]
+    problem = next((p for p in map(_result_problem, dirs) if p), None) or \
+        _out_problem(Path(args.out))
+    if problem:
+        return _fail("plot", problem)
+    try:
+        paths = compare_runs(dirs, Path(args.out))
+    except (KeyError, TypeError, ValueError) as e:  # a result.json of the wrong shape
+        return _fail("plot", f"cannot plot these results ({type(e).__name__}: {e})")
     for p in paths:
         print(f"wrote {p}")
     return 0
@@ -175,7 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run AutoSpec (or DiRL, or a baseline) on a scenario")
     run.add_argument("scenario", help="a scenario file, a shipped scenario name, or 'default'")
-    run.add_argument("--seed", type=int, default=0, help="run seed (and gridworld100 instance)")
+    run.add_argument("--seed", type=_seed, default=0,
+                     help=f"run seed in [0, {MAX_SEED}] (and the gridworld100 instance)")
     run.add_argument("--no-refine", action="store_true", help="plain DiRL: no refinement")
     run.add_argument("--baseline", choices=["monolithic"], default=None,
                      help="run a baseline instead of the graph search")
@@ -186,14 +302,18 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", action="store_true",
                      help="continue a run in --out from its last learned edge")
     run.add_argument("--workers", type=int, default=None,
-                     help="processes that learn edges ahead of the search, one core each "
-                          "(default: the scenario's [search].workers, 1); same result")
+                     help="processes that learn edges ahead of the search, one core each, at "
+                          "most the CPU count (default: the scenario's [search].workers); "
+                          "same result")
     run.set_defaults(func=_cmd_run)
 
-    show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no training)")
-    show.add_argument("scenario")
-    show.add_argument("--seed", type=int, default=0)
+    show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no "
+                                       "training), or print the scenario file format")
+    show.add_argument("scenario", nargs="?", default=None)
+    show.add_argument("--seed", type=_seed, default=0)
     show.add_argument("--out", default=None)
+    show.add_argument("--format", action="store_true",
+                      help="print the scenario file format's reference (every table and key)")
     show.set_defaults(func=_cmd_show)
 
     plot = sub.add_parser("plot", help="figures comparing finished runs")

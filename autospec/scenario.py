@@ -56,6 +56,19 @@ TABLES: dict[str, type[ConfigBase]] = {"env": EnvConfig, "search": SearchConfig,
                                        "train": PPOConfig, "reward": EdgeReward}
 """the scenario file's settings tables and the dataclass each one is"""
 
+REGION_FORMS: dict[str, str] = {
+    "box": "`{ box = [[lo, ...], [hi, ...]] }`: the box between two corners",
+    "ball": "`{ ball = [[centre, ...], radius] }`: a Euclidean ball",
+    "room": "`{ room = [row, col] }`: the free box of one room (rooms-like worlds)",
+    "centre": "`{ centre = [row, col] }`: DiRL's 2x2 square at a room's centre",
+    "rooms": "`{ rooms = [[r0, c0], [r1, c1]] }`: the box covering a block of rooms",
+    "expr": "`{ expr = \"A & !B\" }`: a predicate over regions defined above it "
+            "(`&`, `|`, `!`, parentheses)",
+    "polytope": "`{ polytope = { A = [[...], ...], b = [...] } }`: the set `A x <= b`",
+}
+"""the ways a ``[regions]`` entry can define its region (exactly one per entry); any of them
+may add ``dims = [i, ...]``: the state coordinates the region constrains"""
+
 DEFAULT_SCENARIO = """\
 # The embedded default scenario (``autospec demo``): two branches, MID1 then GOAL or MID2
 # then GOAL, and one room of reach per edge. Every original path has a zero-probability edge,
@@ -155,8 +168,8 @@ def _region(name: str, d: Any, known: dict[str, Named], layout: Any, source: str
     key = f"[regions].{name}"
     if not isinstance(d, dict):
         raise _err(source, key, "expected an inline table such as { box = [[0, 0], [1, 1]] }")
-    kinds = [k for k in ("box", "ball", "room", "centre", "rooms", "expr", "polytope") if k in d]
-    extra = sorted(set(d) - {"box", "ball", "room", "centre", "rooms", "expr", "polytope", "dims"})
+    kinds = [k for k in REGION_FORMS if k in d]
+    extra = sorted(set(d) - set(REGION_FORMS) - {"dims"})
     if extra:
         raise _err(source, key, f"unknown key(s) {extra}")
     if len(kinds) != 1:

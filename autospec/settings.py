@@ -318,10 +318,10 @@ class ConfigBase:
         hints, docs = _hints(cls), field_docs(cls)
         rows = []
         for f in fields(cls):
-            v = getattr(instance, f.name, None) if instance is not None else None
+            v = getattr(instance, f.name) if instance is not None else _default(cls, f.name)
             if isinstance(v, ConfigBase):
                 default = "see below"
-            elif instance is None and f.default is MISSING:
+            elif instance is None and f.default is MISSING and f.default_factory is MISSING:
                 default = "required"
             else:
                 default = _toml(v)
