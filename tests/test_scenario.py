@@ -156,3 +156,160 @@ def test_arm_scenarios_set_the_wall_and_override_the_builtin_regions():
         with pytest.raises(SpecError, match=r"arm.toml: \[env\].*wall"):
             parse_scenario(ARM.replace("wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]", bad),
                            "arm.toml")
+
+
+# ------------------------------------------------------------------ validation at load time
+from pathlib import Path  # noqa: E402
+
+from hypothesis import given, settings as hyp_settings, strategies as st  # noqa: E402
+
+DATA = Path(__file__).parent / "data"
+BAD = {  # file in tests/data/bad -> the table and key its message must name
+    "action_noise_too_big": "[env].action_noise",
+    "arm_key_in_rooms": "[env].wall_box",
+    "ball_radius_string": "[regions].LAVA.ball[1]",
+    "edge_budget_negative": "[search].edge_budget",
+    "edge_budget_zero": "[search].edge_budget",
+    "edge_horizon_fraction": "[env].edge_horizon",
+    "edge_horizon_negative": "[env].edge_horizon",
+    "edge_horizon_string": "[env].edge_horizon",
+    "edge_horizon_zero": "[env].edge_horizon",
+    "eval_episodes_zero": "[search].eval_episodes",
+    "final_episodes_zero": "[search].final_episodes",
+    "hull_margin_old_key": "[search]: unknown key 'hull_margin'; it is now "
+                           "[search.refinement].margin",
+    "max_refinements_negative": "[search].max_refinements",
+    "name_escapes": ": name: '../../../escaped' cannot name a folder",
+    "refine_no": "[search].refine: expected true or false, got 'no'",
+    "refinement_margin_negative": "[search.refinement].margin",
+    "region_wrong_dimension": "[regions].HIGH",
+    "reward_shaping_unknown": "[reward].shaping",
+    "rooms_wall_old_key": "[env]: unknown key 'wall'; it is now wall_thickness",
+    "task_horizon_zero": "[env].task_horizon",
+    "threshold_string": "[search].threshold: expected a number, got 'high'",
+    "train_key_typo": "[train]: unknown key 'lrr'; did you mean 'lr'?",
+}
+
+
+def test_every_bad_file_has_an_expected_message():
+    assert {p.stem for p in (DATA / "bad").glob("*.toml")} == set(BAD)
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_a_bad_file_is_refused_at_load_naming_the_file_the_table_and_the_key(name):
+    path = DATA / "bad" / f"{name}.toml"
+    with pytest.raises(SpecError) as err:
+        load_scenario(str(path))
+    message = str(err.value)
+    assert message.startswith(f"{path}: ") and BAD[name] in message, message
+
+
+def test_the_tiny_file_that_the_bad_ones_change_loads():
+    sc = load_scenario(str(DATA / "tiny.toml"))
+    assert sc.name == "tiny" and sc.env.edge_horizon == 20 and sc.search.edge_budget == 4096
+
+
+def test_a_folder_or_a_binary_file_is_not_a_scenario(tmp_path):
+    with pytest.raises(SpecError, match="is a folder, not a scenario file"):
+        load_scenario(str(tmp_path))
+    binary = tmp_path / "weights.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(SpecError, match=f"{binary}: not a text file"):
+        load_scenario(str(binary))
+
+
+def test_search_embeds_the_refinement_options_instead_of_copying_them():
+    from autospec.refine.operators import OPERATOR_ORDER, RefineOptions
+    from autospec.search import SearchConfig
+
+    sc = load_scenario("avoid_refine")
+    assert sc.search.refinement == RefineOptions(k=3, margin=0.05)    # [search.refinement] k = 3
+    assert SearchConfig().refinement.margin == 0.05 and SearchConfig().operators == OPERATOR_ORDER
+    assert not {"avoid_k", "hull_margin"} & set(SearchConfig.__dataclass_fields__)
+    again = SearchConfig.from_dict(sc.search.to_dict())
+    assert again == sc.search
+
+
+def test_the_rooms_wall_thickness_and_the_arm_wall_box_have_their_own_names():
+    sc = parse_scenario(GOOD.replace('layout = "nine_rooms"\n', "wall_thickness = 1.0\n"))
+    assert sc.world().make_base_env(1).layout.wall == 1.0
+    arm = parse_scenario(ARM)
+    assert arm.env.wall_box == ((-0.3, 0.05, -0.1), (0.08, 0.07, 0.45))
+
+
+def test_a_builtin_layout_refuses_custom_geometry():
+    with pytest.raises(SpecError, match=r"x.toml: \[env\].layout: a built-in layout has its own "
+                                        r"geometry; drop \['rows'\]"):
+        parse_scenario(GOOD.replace('layout = "nine_rooms"', 'layout = "nine_rooms"\nrows = 4'),
+                       "x.toml")
+
+
+def test_the_world_builder_needs_no_scenario_module():
+    import ast
+
+    import autospec.env_config as module
+
+    tree = ast.parse(Path(module.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
+        {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "autospec.scenario" not in imported and "autospec.worlds" not in imported
+
+
+def test_docs_scenario_md_is_the_generated_reference():
+    from autospec.scenario_reference import reference_markdown
+
+    docs = Path(__file__).parent.parent / "docs" / "scenario.md"
+    assert docs.read_text() == reference_markdown(), \
+        "docs/scenario.md is stale: autospec show --format > docs/scenario.md"
+
+
+def test_every_key_of_every_table_is_documented_in_the_reference():
+    import dataclasses
+
+    from autospec.env_config import DoorConfig
+    from autospec.refine.operators import RefineOptions
+    from autospec.scenario import TABLES
+    from autospec.scenario_reference import reference_markdown
+    from autospec.settings import field_docs
+
+    text = reference_markdown()
+    for cls in (*TABLES.values(), DoorConfig, RefineOptions):
+        docs = field_docs(cls)
+        for name in (f.name for f in dataclasses.fields(cls)):
+            assert docs.get(name), f"{cls.__name__}.{name} has no docstring"
+            assert f"| `{name}` |" in text
+
+
+POSITIVE_INTS = [("search", "edge_budget"), ("search", "eval_episodes"),
+                 ("search", "final_episodes"), ("env", "edge_horizon"), ("env", "task_horizon"),
+                 ("train", "num_epochs")]
+
+
+@hyp_settings(max_examples=40, deadline=None)
+@given(which=st.sampled_from(POSITIVE_INTS), value=st.one_of(
+    st.integers(max_value=0), st.floats(allow_nan=True), st.text(max_size=3), st.booleans()))
+def test_a_count_is_refused_unless_it_is_a_positive_integer(which, value):
+    from autospec.scenario import TABLES
+
+    table, key = which
+    base = {"kind": "rooms", "start": "S"} if table == "env" else {}
+    with pytest.raises(ValueError) as err:
+        TABLES[table].from_dict({**base, key: value}, f"f.toml: [{table}]")
+    assert f"f.toml: [{table}].{key}: " in str(err.value)
+
+
+@hyp_settings(max_examples=40, deadline=None)
+@given(value=st.integers(min_value=1, max_value=10**9))
+def test_a_positive_integer_count_is_kept_exactly(value):
+    from autospec.search import SearchConfig
+
+    cfg = SearchConfig.from_dict({"edge_budget": value, "refine": False})
+    assert cfg.edge_budget == value and SearchConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_unknown_keys_suggest_the_closest_known_one():
+    with pytest.raises(SpecError, match=r"\[search\]: unknown key 'edge_budgte'; did you mean "
+                                        r"'edge_budget'\?"):
+        parse_scenario(GOOD.replace("threshold = 0.8", "edge_budgte = 10"), "t.toml")
+    with pytest.raises(SpecError, match=r"unknown key\(s\) \['serach'\]; did you mean 'search'"):
+        parse_scenario(GOOD + "\n[serach]\nx = 1\n", "t.toml")
