@@ -313,3 +313,15 @@ def test_unknown_keys_suggest_the_closest_known_one():
         parse_scenario(GOOD.replace("threshold = 0.8", "edge_budgte = 10"), "t.toml")
     with pytest.raises(SpecError, match=r"unknown key\(s\) \['serach'\]; did you mean 'search'"):
         parse_scenario(GOOD + "\n[serach]\nx = 1\n", "t.toml")
+
+
+def test_the_arm_world_draws_one_box_per_region_in_3d():
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    sc = parse_scenario(ARM, "arm.toml")
+    fig = sc.world().draw(regions={n: r.region for n, r in sc.regions.items()})
+    (ax,) = fig.axes
+    assert ax.name == "3d"
+    boxes = [c for c in ax.collections if isinstance(c, Line3DCollection)]
+    assert len(boxes) == len(sc.regions) == 4                       # WALL, START, RED, GREEN
+    assert sorted(t.get_text() for t in ax.texts) == sorted(sc.regions)
