@@ -11,8 +11,6 @@ import matplotlib
 matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 from autospec.io import read_json  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
