@@ -41,8 +41,8 @@ from autospec.specs import (
 
 from .layouts import RoomsLayout
 
-__all__ = ["ORIGINAL_STYLE", "REFINED_STYLE", "draw_arm_world", "draw_layout", "draw_region", "draw_regions",
-           "draw_trajectories", "plot_rooms", "polygon_vertices", "save_figure"]
+__all__ = ["ORIGINAL_STYLE", "REFINED_STYLE", "draw_arm_world", "draw_layout", "draw_region",
+           "draw_regions", "draw_trajectories", "plot_rooms", "polygon_vertices", "save_figure"]
 
 ORIGINAL_STYLE: dict = {"alpha": 0.35, "linewidth": 1.5, "linestyle": "-", "hatch": None,
                         "fill": True}

@@ -90,7 +90,8 @@ def test_default_scenario_parses():
      r"\[regions\].G.box\[1\]: expected 2 numbers"),
     (("G = { box", "G = { boks"), r"\[regions\].G: unknown key"),
     (("formula = \"achieve M;", "formula = \"achieve Q;"), "unknown region 'Q'"),
-    (("threshold = 0.8", "treshold = 0.8"), r"\[search\]: unknown key 'treshold'; did you mean 'threshold'"),
+    (("threshold = 0.8", "treshold = 0.8"),
+     r"\[search\]: unknown key 'treshold'; did you mean 'threshold'"),
     (("num_envs = 64", "num_envs = \"many\""), r"\[train\]"),
     (("start = \"S\"", "start = \"NOPE\""), r"\[env\].start: unknown region 'NOPE'"),
     (("[spec]", "[spec"), "invalid TOML"),
@@ -152,7 +153,8 @@ def test_arm_scenarios_set_the_wall_and_override_the_builtin_regions():
     assert env.params.wall.hi[0] == 0.08                           # the physics uses it too
     assert parse_scenario(ARM.replace("wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]\n", "")
                           ).regions["WALL"].region == builtin.regions["WALL"]
-    for bad in ("wall_box = [[0, 0], [1, 1]]", "wall_box = \"high\"", "wall = [[0, 0, 0], [1, 1, 1]]"):
+    for bad in ("wall_box = [[0, 0], [1, 1]]", "wall_box = \"high\"",
+                "wall = [[0, 0, 0], [1, 1, 1]]"):
         with pytest.raises(SpecError, match=r"arm.toml: \[env\].*wall"):
             parse_scenario(ARM.replace("wall_box = [[-0.3, 0.05, -0.1], [0.08, 0.07, 0.45]]", bad),
                            "arm.toml")
