@@ -150,15 +150,19 @@ def layout_for(env: EnvConfig, source: str, seed: int = 0) -> "RoomsLayout | Non
         return _gridworld(env.seed if env.seed is not None else seed).layout
     if env.kind != "rooms":
         return None
+    key = "[env]"
     try:
         if env.layout is not None:
             base = get_layout(env.layout)
         else:
             base = RoomsLayout(rows=env.rows, cols=env.cols, room_size=env.room_size,
                                wall=env.wall_thickness, door_width=env.door_width, name="custom")
+        key = "[env].blocked"
         blocked = tuple(door_key(a, b) for a, b in env.blocked)
+        key = "[env].doors"
         doors = tuple(Door(door_key(*d.rooms), d.width if d.width is not None else
                            base.door_width, d.offset) for d in env.doors)
+        key = "[env]"
         if blocked or doors:
             base = RoomsLayout(rows=base.rows, cols=base.cols, room_size=base.room_size,
                                wall=base.wall, door_width=base.door_width,
@@ -166,7 +170,7 @@ def layout_for(env: EnvConfig, source: str, seed: int = 0) -> "RoomsLayout | Non
                                name=base.name)
         return base
     except (SpecError, ValueError) as e:
-        raise SpecError(f"[env]: bad layout ({getattr(e, 'message', e)})", source=source) \
+        raise SpecError(f"{key}: bad layout ({getattr(e, 'message', e)})", source=source) \
             from None
 
 
