@@ -232,7 +232,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from autospec.specs import SpecError
     from autospec.sweep import SweepError, parse_seeds, parse_variants, run_sweep
 
+    from autospec.scenario import find_scenario, read_scenario_file
+
+    problem = _out_problem(Path(args.out))
+    if problem:
+        return _fail("sweep", problem)
     try:
+        for name in args.scenarios:  # a folder or a binary file: a clear error, not a traceback
+            path = find_scenario(name)
+            if path is not None:
+                read_scenario_file(path)
         seeds = parse_seeds(args.seeds)
         variants = parse_variants(args.variants)
         outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,

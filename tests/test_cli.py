@@ -178,3 +178,13 @@ def test_ctrl_c_during_run_exits_130_and_resume_finishes_with_files_only_under_o
     assert json.loads((out / "result.json").read_text())["scenario"] == "tiny"
     assert _files(work) == set()                        # nothing beside --out
     assert any(p.suffix == ".csv" for p in _files(out / "logs"))
+
+
+def test_sweep_refuses_a_folder_scenario_and_a_file_out_with_exit_2(tmp_path, capsys):
+    assert main(["sweep", str(tmp_path), "--out", str(tmp_path / "sw")]) == 2
+    assert "is a folder, not a scenario file" in capsys.readouterr().err
+    afile = tmp_path / "f"
+    afile.write_text("x")
+    assert main(["sweep", str(TINY), "--out", str(afile)]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert not (tmp_path / "sw").exists() and afile.read_text() == "x"
