@@ -376,7 +376,11 @@ def main(argv: list[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 0
-    return func(args)
+    try:
+        return func(args)
+    except KeyboardInterrupt:  # outside a run's own handler (loading, drawing): nothing to keep
+        print(f"autospec {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
