@@ -11,8 +11,6 @@ import matplotlib
 matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 from autospec.io import read_json  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
@@ -189,46 +187,3 @@ def comparison_figure_set(dirs: list[Path]) -> dict[str, "Figure"]:
     ax.set_ylabel("end-to-end success (95% CI)")
     figures["success_bars"] = fig
     return figures
-
-
-def _box_edges(lo: Any, hi: Any) -> list[list[tuple[float, float, float]]]:
-    import itertools
-
-    corners = list(itertools.product(*zip(lo, hi)))
-    return [[a, b] for a, b in itertools.combinations(corners, 2)
-            if sum(x != y for x, y in zip(a, b)) == 1]
-
-
-def draw_arm_world(ax: Any = None, *, regions: dict | None = None, refined: dict | None = None,
-                   trajectories: Any = None, success: Any = None, title: str | None = None,
-                   **_: Any) -> Any:
-    """3-D picture of an arm world: region boxes (original solid, refined dashed) and the
-    end-effector trajectories coloured by success."""
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-    if ax is None:
-        fig = plt.figure(figsize=(6.5, 6))
-        ax = fig.add_subplot(projection="3d")
-    fig = ax.figure
-    palette = {"WALL": "0.3", "RED": "tab:red", "GREEN": "tab:green", "START": "tab:blue"}
-    for style, group in (("-", regions or {}), ("--", refined or {})):
-        for name, region in group.items():
-            lo, hi = region.bounding_box()
-            if len(lo) != 3 or not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-                continue
-            col = palette.get(name, "black" if style == "--" else "tab:purple")
-            ax.add_collection3d(Line3DCollection(_box_edges(lo, hi), colors=col,
-                                                 linestyles=style, linewidths=1.2))
-            ax.text(*hi, name, color=col, fontsize=8)
-    if trajectories is not None:
-        S = np.asarray(trajectories, dtype=float)
-        ok = np.ones(len(S), bool) if success is None else np.asarray(success, bool)
-        for i in range(min(len(S), 60)):
-            ax.plot(S[i, :, 0], S[i, :, 1], S[i, :, 2], lw=0.7, alpha=0.6,
-                    color="tab:green" if ok[i] else "tab:red")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
-    if title:
-        ax.set_title(title)
-    return fig

@@ -26,10 +26,12 @@ import heapq
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart
 from autospec.envs.samplers import StartSampler, StateSetSampler
+from autospec.refine.operators import OPERATOR_ORDER, RefineOptions
+from autospec.settings import ConfigBase, setting
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
@@ -38,50 +40,40 @@ __all__ = ["SearchConfig", "EdgeRecord", "RefinementAttempt", "PassResult", "Sea
 
 
 @dataclass(frozen=True)
-class SearchConfig:
+class SearchConfig(ConfigBase):
     """Search settings (the scenario file's ``[search]`` table)."""
 
-    edge_budget: int = 200_000
+    edge_budget: int = setting(200_000, gt=0)
     """env frames a learner may spend on one edge"""
-    eval_episodes: int = 500
+    eval_episodes: int = setting(500, gt=0)
     """evaluation episodes per edge (one batched rollout)"""
-    final_episodes: int = 500
+    final_episodes: int = setting(500, gt=0)
     """episodes for the end-to-end evaluation of the composed policy"""
-    threshold: float = 0.9
+    threshold: float = setting(0.9, gt=0, le=1)
     """an edge below this success probability is refined (when ``refine``)"""
     refine: bool = True
-    """AutoSpec (True) or plain DiRL (False)"""
-    max_refinements: int = 6
+    """AutoSpec (true) or plain DiRL (false)"""
+    max_refinements: int = setting(6, ge=0)
     """accepted refinements per run, at most"""
-    avoid_k: int = 2
-    """AvoidRefine: how many last states of each violating rollout form the avoid hull"""
-    hull_margin: float = 0.05
-    """refinement hulls grow by this fraction of the rollouts' extent (sound: they are
-    intersected with, or removed from, the original region; tight hulls make poor targets)"""
-    min_improvement: float = 0.05
+    min_improvement: float = setting(0.05, ge=0, le=1)
     """when no candidate reaches the threshold, keep the best only if it beats the unrefined
     edge by this much (smaller gains are evaluation noise)"""
-    workers: int = 1
+    workers: int = setting(1, ge=1)
     """processes that learn edges ahead of the search, one core each (1: none, everything in
     the main process); results do not depend on it (``autospec/pool.py``)"""
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
-    operators: tuple[str, ...] = ("seq", "add", "past", "or")
+    operators: tuple[str, ...] = OPERATOR_ORDER
     """refinement operators tried on a failing edge, in order: built-in or registered names
     (``autospec.register_operator``; ``"module:name"`` imports the module that registers it);
     checked when the search starts"""
+    refinement: RefineOptions = RefineOptions(margin=0.05)
+    """the operators' settings (the ``[search.refinement]`` table); hulls grow by
+    ``margin`` = 5% of the rollouts' extent here (tight hulls make poor targets)"""
 
-    @staticmethod
-    def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
-        known = set(SearchConfig.__dataclass_fields__)
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{path}: unknown key(s) {unknown}; known: {sorted(known)}")
-        return SearchConfig(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+    RENAMED: ClassVar[dict[str, str]] = {"avoid_k": "[search.refinement].k",
+                                         "hull_margin": "[search.refinement].margin"}
 
 
 @dataclass
@@ -302,7 +294,7 @@ class Search:
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
                 start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
-        from autospec.refine import RefineOptions, candidates
+        from autospec.refine import candidates
 
         accepted = sum(a.accepted for a in self.refinements)
         if accepted >= self.config.max_refinements:
@@ -311,7 +303,7 @@ class Search:
             return None
         self.log(f"  refining {edge} (p={out.p:.3f} < {self.config.threshold})")
         best: RefinementAttempt | None = None
-        options = RefineOptions(k=self.config.avoid_k, margin=self.config.hull_margin)
+        options = self.config.refinement
         cands = list(candidates(graph, edge.key, out.evaluation.buffer, options,
                                 operators=self.config.operators))
         own = self._arrived(out)             # the refined edge's tightened copies start from it

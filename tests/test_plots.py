@@ -11,7 +11,8 @@ from matplotlib.image import imread
 from matplotlib.patches import FancyArrowPatch
 from test_search import tiny
 
-from autospec.plots import (comparison_figure_set, compare_runs, draw_arm_world,
+from autospec.envs.plotting import draw_arm_world
+from autospec.plots import (comparison_figure_set, compare_runs,
                             edge_probabilities, run_figure_set, run_figures,
                             scenario_figure_set)
 from autospec.run import run_scenario
