@@ -88,7 +88,7 @@ def test_the_docs_operator_is_called_and_its_refinement_used_by_the_search(tmp_p
 def test_unknown_operator_names_stop_the_search_before_any_edge_is_learned(tmp_path):
     for operators, match in (('operators = ["seq", "nope"]', r"unknown refinement operator\(s\) "
                                                              r"\['nope'\]; registered: "),
-                             ('operators = "seq"', "must be a list of names"),
+                             ('operators = "seq"', "operators: expected a list of string"),
                              ('operators = ["seq", "seq"]', "listed twice")):
         with pytest.raises(ValueError, match=match):
             run_scenario(_scenario(operators), seed=0, out_dir=tmp_path / str(len(match)),
