@@ -1,8 +1,9 @@
 """The monolithic "DRL" baseline of the paper, run on a scenario like the search runs are.
 
 One PPO agent learns the whole task on the product of the base env and the specification's
-monitor (:mod:`autospec.trainers.monolithic`); there is no graph decomposition and no
-refinement. The result folder mirrors :func:`autospec.run.run_scenario`'s:
+monitor (:mod:`autospec.envs.spec_monitor`, trained by :mod:`autospec.trainers.monolithic`);
+there is no graph decomposition and no refinement. The result folder mirrors
+:func:`autospec.run.run_scenario`'s:
 
 * ``run.json`` — what this run is (scenario, seed, variant, budgets);
 * ``policy.pt`` + ``training.json`` — the trained policy's ``state_dict`` and its training
@@ -26,10 +27,10 @@ from typing import Any
 
 import torch
 
+from autospec.envs.spec_monitor import make_task_env
 from autospec.io import atomic_torch_save, atomic_write_json, read_json
 from autospec.scenario import Scenario
-from autospec.trainers.monolithic import (evaluate_monolithic, make_task_env, monolithic_config,
-                                         train_monolithic)
+from autospec.trainers.monolithic import evaluate_monolithic, monolithic_config, train_monolithic
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import env_dims
 

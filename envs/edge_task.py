@@ -195,20 +195,28 @@ class EdgeReward:
                 raise ValueError(f"EdgeReward.{what} must be finite, got {v}")
 
 
-def finite_bounds(spec: TensorSpec | None) -> tuple[torch.Tensor, torch.Tensor] | None:
-    """``(low, high)`` of a ``Bounded`` spec whose bounds are all finite, else None."""
+def finite_bounds(spec: TensorSpec | None, *, per_copy: bool = False
+                  ) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(low, high)`` of a ``Bounded`` spec whose bounds are all finite, else None.
+
+    :param per_copy: return the bounds of one copy of a batched spec (``[D]``, its first row)
+        instead of the whole ``[..., D]``.
+    """
     if not isinstance(spec, Bounded):
         return None
     low, high = spec.space.low, spec.space.high
-    return (low, high) if bool(torch.isfinite(low).all() and torch.isfinite(high).all()) else None
+    if not bool(torch.isfinite(low).all() and torch.isfinite(high).all()):
+        return None
+    if per_copy:
+        low, high = low.reshape(-1, spec.shape[-1])[0], high.reshape(-1, spec.shape[-1])[0]
+    return low, high
 
 
 def _state_box_diameter(env: EnvBase) -> float | None:
-    spec = env.full_observation_spec.get("state", None)
-    bounds = finite_bounds(spec)
+    bounds = finite_bounds(env.full_observation_spec.get("state", None), per_copy=True)
     if bounds is None:
         return None
-    lo, hi = (b.reshape(-1, spec.shape[-1])[0].double().numpy() for b in bounds)
+    lo, hi = (b.double().cpu().numpy() for b in bounds)
     diam = float(np.linalg.norm(hi - lo))
     return diam if diam > 0 else None
 

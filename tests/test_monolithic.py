@@ -1,4 +1,5 @@
-"""The monolithic DRL baseline: the spec monitor, the task env, PPO on it, and its run folder."""
+"""The monolithic DRL baseline: the graph monitor (specs.monitor), the task env
+(envs.spec_monitor), PPO on it, and its run folder."""
 
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ from autospec.specs import Box, Named, compile_graph, parse
 from autospec.specs.graph import AbstractGraph, Edge, Vertex
 from autospec.specs.semantics import graph_satisfies, spec_satisfies
 from autospec.trainers.config import PPOConfig
-from autospec.trainers.monolithic import (MONITOR_KEY, GraphMonitor, MonitorReward, SpecMonitor,
-                                          _RegionBank, evaluate_monolithic, make_task_env,
-                                          train_monolithic)
+from autospec.envs.spec_monitor import MONITOR_KEY, MonitorReward, SpecMonitor, make_task_env
+from autospec.specs.monitor import GraphMonitor, _RegionBank
+from autospec.trainers.monolithic import evaluate_monolithic, train_monolithic
 from autospec.trainers.ppo import make_actor
 
 from spec_strategies import named_pool, predicates, spec_and_trajectories
