@@ -17,7 +17,7 @@ from autospec.io import read_json  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
 if TYPE_CHECKING:
-    from autospec.run import RunOutcome
+    from autospec.outcome import RunOutcome
     from autospec.scenario import Scenario
 
 __all__ = ["run_figures", "show_scenario", "compare_runs", "edge_probabilities"]

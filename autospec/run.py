@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -24,9 +23,9 @@ import torch
 
 from autospec.composed import ComposedResult, evaluate_composed
 from autospec.io import atomic_write_json, read_json
+from autospec.outcome import RunOutcome
 from autospec.scenario import Scenario
 from autospec.search import EdgeRecord, Search
-from autospec.specs.graph import AbstractGraph
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
 
@@ -35,19 +34,6 @@ __all__ = ["RunOutcome", "run_scenario", "RunExistsError"]
 
 class RunExistsError(RuntimeError):
     """The output folder holds an earlier run and ``resume`` was not asked for."""
-
-
-@dataclass
-class RunOutcome:
-    """What :func:`run_scenario` returns (``result`` is what result.json holds)."""
-
-    result: dict[str, Any]
-    out_dir: Path
-    graph: AbstractGraph
-    path: tuple[str, ...] | None
-    composed: ComposedResult | None
-    search: Search
-    progress: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _path_probability(path: tuple[str, ...] | None, outcomes: dict) -> float:
