@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -36,37 +37,19 @@ from autospec.sweep import BACKENDS, available_cpus, run_sweep
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "sweep.json"
 
-SCENARIO = """\
-name = "bench_sweep"
-description = "one edge of DiRL's 9 rooms (sweep benchmark)"
+TINY = Path(__file__).resolve().parents[1] / "tests" / "data" / "tiny.toml"
+"""The one-edge scenario the tests use (the benchmark runs from the repository)."""
 
-[env]
-kind = "rooms"
-layout = "nine_rooms"
-start = "R00"
-edge_horizon = 20
-task_horizon = 40
 
-[regions]
-R00 = {{ centre = [0, 0] }}
-R10 = {{ centre = [1, 0] }}
-
-[spec]
-formula = "achieve R10"
-
-[search]
-edge_budget = {edge_budget}
-eval_episodes = 128
-final_episodes = 128
-max_refinements = 0
-
-[train]
-preset = "fast"
-num_envs = 64
-frames_per_batch = 1024
-minibatch_size = 512
-num_epochs = 2
-"""
+def scenario_text(edge_budget: int) -> str:
+    """``tests/data/tiny.toml`` with this benchmark's name, edge budget and evaluation sizes."""
+    text = TINY.read_text()
+    for key, value in (("name", '"bench_sweep"'), ("edge_budget", edge_budget),
+                       ("eval_episodes", 128), ("final_episodes", 128)):
+        text, found = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
+        if not found:
+            raise ValueError(f"{TINY}: no line '{key} = ...' to set")
+    return text
 
 
 def _measure(backend: str, scenario: Path, seeds: str, workers: int, root: Path) -> dict[str, Any]:
@@ -120,7 +103,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         root = Path(tmp)
         scenario = root / "bench_sweep.toml"
-        scenario.write_text(SCENARIO.format(edge_budget=args.edge_budget))
+        scenario.write_text(scenario_text(args.edge_budget))
         for backend in backends:
             if backend == "ray":
                 try:

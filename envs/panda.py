@@ -63,14 +63,14 @@ from typing import Any, Literal
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Unbounded
 from torchrl.envs import EnvBase
 
 from autospec.specs import Box, Region, SpecError
 from autospec.specs.spec import Spec
 
 from .point3d import (NEUTRAL_EE, PANDA_STEP_SIZE, PANDA_WORKSPACE, Point3DEnv, Point3DParams,
-                      _check_xyz_box, _reset_mask, draw_starts)
+                      _check_xyz_box, _reset_mask, draw_starts, set_arm_specs)
 from .samplers import FixedSampler, RegionSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
@@ -334,16 +334,8 @@ class PandaEnv(StartSamplerSlot, EnvBase):
     # ------------------------------------------------------------------ torchrl
     def _make_specs(self) -> None:
         n = self.num_envs
-        self.observation_spec = Composite(
-            state=Unbounded(shape=(n, 3), dtype=torch.float32),
-            observation=Unbounded(shape=(n, self.observation_dim), dtype=torch.float32),
-            shape=(n,))
-        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, 3), dtype=torch.float32)
-        self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(n, 1), dtype=torch.bool),
-            terminated=Categorical(2, shape=(n, 1), dtype=torch.bool),
-            shape=(n,))
+        set_arm_specs(self, Unbounded(shape=(n, 3), dtype=torch.float32),
+                      Unbounded(shape=(n, self.observation_dim), dtype=torch.float32))
 
     def _read(self) -> dict[str, torch.Tensor]:
         pv = torch.tensor([c.ee_position_velocity() for c in self._copies], dtype=torch.float32)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 
 from autospec.specs import Box, SpecError
@@ -40,7 +40,7 @@ from .samplers import FixedSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "NEUTRAL_EE", "PANDA_WORKSPACE", "PANDA_STEP_SIZE", "Point3DParams", "point3d_step",
-    "segment_hits_box", "draw_starts", "Point3DEnv",
+    "segment_hits_box", "draw_starts", "set_arm_specs", "Point3DEnv",
 ]
 
 #: panda-gym's neutral end-effector position of ``PandaReach-v3`` (metres, world frame;
@@ -144,6 +144,22 @@ def point3d_step(state: torch.Tensor, action: torch.Tensor, params: Point3DParam
     return torch.where(refused.unsqueeze(-1), state, proposal), refused
 
 
+def set_arm_specs(env: EnvBase, state: TensorSpec, observation: TensorSpec) -> None:
+    """Install the specs the arm worlds share on ``env`` (``batch_size=[N]``): ``"state"`` and
+    ``"observation"`` as given, actions in ``[-1, 1]^3``, a float reward and the
+    done/terminated flags, all on ``env.device``."""
+    n, device = env.batch_size[0], env.device
+    env.observation_spec = Composite(state=state, observation=observation, shape=(n,),
+                                     device=device)
+    env.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, 3), dtype=torch.float32,
+                              device=device)
+    env.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32, device=device)
+    env.done_spec = Composite(
+        done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+        terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+        shape=(n,), device=device)
+
+
 def _reset_mask(tensordict: TensorDictBase | None, n: int) -> torch.Tensor:
     """The rows to reset, ``[n]`` bool, from an optional ``"_reset"`` entry (``[n]`` or ``[n, 1]``)."""
     mask = None if tensordict is None else tensordict.get("_reset", None)
@@ -207,17 +223,8 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
         n = self.num_envs
         lo = self._t["ws_lo"].expand(n, 3).clone()
         hi = self._t["ws_hi"].expand(n, 3).clone()
-        self.observation_spec = Composite(
-            state=Bounded(low=lo, high=hi, shape=(n, 3), dtype=torch.float32),
-            observation=Bounded(low=lo.clone(), high=hi.clone(), shape=(n, 3),
-                                dtype=torch.float32),
-            shape=(n,))
-        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, 3), dtype=torch.float32)
-        self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(n, 1), dtype=torch.bool),
-            terminated=Categorical(2, shape=(n, 1), dtype=torch.bool),
-            shape=(n,))
+        set_arm_specs(self, Bounded(low=lo, high=hi, shape=(n, 3), dtype=torch.float32),
+                      Bounded(low=lo.clone(), high=hi.clone(), shape=(n, 3), dtype=torch.float32))
 
     def _out(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
         n = self.num_envs

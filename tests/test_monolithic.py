@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -224,29 +225,7 @@ def test_edge_heuristics_restart_and_give_up_are_off_for_the_whole_task():
 
 
 # --------------------------------------------------------------------------- the run folder
-SCENARIO = """
-name = "mono_tiny"
-[env]
-kind = "rooms"
-layout = "nine_rooms"
-start = "R00"
-task_horizon = 30
-[regions]
-R00 = { centre = [0, 0] }
-A = { room = [1, 0] }
-B = { room = [0, 1] }
-[spec]
-formula = "achieve A or achieve B"
-[search]
-edge_budget = 1024
-final_episodes = 64
-[train]
-preset = "fast"
-num_envs = 64
-frames_per_batch = 1024
-minibatch_size = 512
-num_epochs = 1
-"""
+TINY = Path(__file__).parent / "data" / "tiny.toml"
 
 CONTRACT = {"scenario", "seed", "refine", "variant", "success_probability", "success_ci95",
             "env_steps", "wall_time_s", "edges", "refinements", "soundness"}
@@ -257,7 +236,7 @@ def test_run_monolithic_writes_the_result_contract_and_resumes(tmp_path, monkeyp
     from autospec.run import RunExistsError
     from autospec.scenario import parse_scenario
 
-    scenario = parse_scenario(SCENARIO, "<test>")
+    scenario = parse_scenario(TINY.read_text(), str(TINY))
     logs: list[str] = []
     seen: list[tuple[str, float, int]] = []
     result = baseline.run_monolithic(scenario, seed=1, out_dir=tmp_path, log=logs.append,
@@ -265,11 +244,12 @@ def test_run_monolithic_writes_the_result_contract_and_resumes(tmp_path, monkeyp
     assert CONTRACT <= set(result)
     assert result["variant"] == "monolithic" and result["refine"] is False
     assert result["edges"] == [] and result["refinements"] == []
-    assert result["soundness"]["checked_trajectories"] == 64
+    assert result["soundness"]["checked_trajectories"] == scenario.search.final_episodes
     assert result["soundness"]["violations"] == 0 and result["soundness"]["note"]
     assert result["soundness"]["monitor_disagreements"] == 0
-    assert result["training"]["budget"] == 1024 * len(scenario.graph.edges)
-    assert result["env_steps"] >= result["training"]["budget"] + 64 * 30
+    assert result["training"]["budget"] == scenario.search.edge_budget * len(scenario.graph.edges)
+    assert result["env_steps"] >= (result["training"]["budget"]
+                                   + scenario.search.final_episodes * scenario.world().task_horizon)
     on_disk = baseline.read_json(tmp_path / "result.json")
     assert on_disk == result
     curves = baseline.read_json(tmp_path / "curves.json")
@@ -295,3 +275,14 @@ def test_run_monolithic_writes_the_result_contract_and_resumes(tmp_path, monkeyp
     assert third["success_probability"] == result["success_probability"]
     with pytest.raises(RunExistsError):
         baseline.run_monolithic(scenario, seed=2, out_dir=tmp_path, resume=True, log=logs.append)
+
+
+def test_the_monolithic_budget_is_the_edge_budget_once_per_edge_of_the_original_graph():
+    from autospec.baseline import monolithic_budget
+    from autospec.scenario import parse_scenario
+
+    text = TINY.read_text().replace('formula = "achieve R10"',
+                                    'formula = "achieve R10; achieve R00 or achieve R10"')
+    scenario = parse_scenario(text, str(TINY))
+    assert len(scenario.graph.edges) > 1
+    assert monolithic_budget(scenario) == 4096 * len(scenario.graph.edges)

@@ -29,7 +29,7 @@ from autospec.specs.spec import Spec
 from .config import PPOConfig
 from .evaluate import wilson_interval
 from .ppo import PPOLearner
-from .protocol import TrainResult, draw_seed
+from .protocol import TrainResult, seeded_env, seeded_torch
 
 __all__ = ["monolithic_config", "train_monolithic", "MonolithicEval", "evaluate_monolithic"]
 
@@ -124,11 +124,9 @@ def evaluate_monolithic(policy: TensorDictModule, make_base_env: MakeBaseEnv,
     """
     if n < 1:
         raise ValueError(f"evaluate_monolithic needs n >= 1 episodes, got {n}")
-    env = make_task_env(make_base_env(n), graph, horizon)
-    env.set_seed(draw_seed(generator))
+    env = seeded_env(lambda k: make_task_env(make_base_env(k), graph, horizon), n, generator)
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    with torch.random.fork_rng(devices=[]), set_exploration_type(mode), torch.no_grad():
-        torch.manual_seed(draw_seed(generator))
+    with seeded_torch(generator), set_exploration_type(mode), torch.no_grad():
         rollout = env.rollout(horizon, policy, break_when_any_done=False)
     env.close()
     done = rollout["next", "done"].squeeze(-1)                       # [n, T]

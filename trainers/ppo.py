@@ -36,8 +36,8 @@ from .config import ConfigError, PPOConfig
 from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
-from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, draw_seed, env_dims,
-                       load_init, torch_threads)
+from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_dims, load_init,
+                       seeded_env, seeded_torch)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS"]
@@ -211,15 +211,13 @@ class PPOLearner:
         last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
         seeded from ``generator`` inside ``fork_rng``, so the caller's RNG state is untouched.
         """
-        with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
-            torch.manual_seed(draw_seed(generator))
+        with seeded_torch(generator, self.config.num_threads):
             return self._train(make_env, budget, generator, init)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
                init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         cfg, clock = self.config, Clock()
-        env = make_env(cfg.num_envs)
-        env.set_seed(draw_seed(generator))
+        env = seeded_env(make_env, cfg.num_envs, generator)
         starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
         counts = VisitCounts(cfg.explore_cell, cfg.explore_bonus) if cfg.explore_bonus else None
         obs_dim, action_dim = env_dims(env)

@@ -49,7 +49,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
 
 __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
-           "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads"]
+           "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
+           "seeded_env"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
@@ -161,6 +162,26 @@ def torch_threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(old)
+
+
+@contextmanager
+def seeded_torch(generator: torch.Generator, num_threads: int = 0,
+                 device: torch.device | str = "cpu") -> Iterator[None]:
+    """Run the block with torch's global RNG seeded from ``generator`` inside ``fork_rng`` (the
+    caller's RNG state, and that of ``device`` when it is a GPU, is restored afterwards) and
+    ``torch_threads(num_threads)``: the learner convention of the module docstring."""
+    dev = torch.device(device)
+    devices = [dev] if dev.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices), torch_threads(num_threads):
+        torch.manual_seed(draw_seed(generator))
+        yield
+
+
+def seeded_env(make_env: MakeEnv, num_envs: int, generator: torch.Generator) -> EnvBase:
+    """``make_env(num_envs)`` seeded with a draw of ``generator``."""
+    env = make_env(num_envs)
+    env.set_seed(draw_seed(generator))
+    return env
 
 
 def save_policy(policy: torch.nn.Module, path: str | os.PathLike) -> None:

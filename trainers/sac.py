@@ -19,8 +19,8 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from .config import SACConfig
 from .ppo import ACTIVATIONS, Clock, SuccessTracker, _progress, _report, make_actor
-from .protocol import (MakeEnv, OnBatch, TrainResult, draw_seed, env_dims, load_init,
-                       torch_threads)
+from .protocol import (MakeEnv, OnBatch, TrainResult, env_dims, load_init, seeded_env,
+                       seeded_torch)
 
 __all__ = ["SACLearner", "make_qvalue"]
 
@@ -53,15 +53,13 @@ class SACLearner:
         Torch's global RNG is seeded from ``generator`` inside ``fork_rng``. ``init``:
         warm-start actor weights (the Q networks start fresh).
         """
-        with torch.random.fork_rng(devices=[]), torch_threads(self.config.num_threads):
-            torch.manual_seed(draw_seed(generator))
+        with seeded_torch(generator, self.config.num_threads):
             return self._train(make_env, budget, generator, init)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
                init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         cfg, clock = self.config, Clock()
-        env = make_env(cfg.num_envs)
-        env.set_seed(draw_seed(generator))
+        env = seeded_env(make_env, cfg.num_envs, generator)
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
         load_init(actor, init)
