@@ -222,6 +222,9 @@ class PPOConfig(_ConfigBase):
     window sees — are still noisy"""
     num_threads: int = 1
     """torch threads while training (0: leave torch's setting); 1 is fastest for small MLPs"""
+    device: str = "cpu"
+    """where the networks, the collector's policy and the loss run: "cpu", "cuda" or "auto"
+    (CUDA where available); the env keeps its own device and the policy comes back on it"""
     progress_bar: bool = False
     """show a tqdm progress bar"""
 
@@ -344,6 +347,9 @@ class SACConfig(_ConfigBase):
     """episodes the early-stop success rate is taken over"""
     num_threads: int = 1
     """torch threads while training (0: leave torch's setting)"""
+    device: str = "cpu"
+    """where the networks, the collector's policy and the loss run: "cpu", "cuda" or "auto"
+    (CUDA where available); the env keeps its own device and the policy comes back on it"""
     progress_bar: bool = False
     """show a tqdm progress bar"""
 

@@ -22,7 +22,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
 from torchrl.envs import EnvBase
@@ -36,8 +35,9 @@ from .config import ConfigError, PPOConfig
 from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
-from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_dims, load_init,
-                       seeded_env, seeded_torch)
+from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_device, env_dims,
+                       load_init, make_collector, on_device, resolve_device, seeded_env,
+                       seeded_torch)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS"]
@@ -134,7 +134,7 @@ class SuccessTracker:
         done = data["next", "done"].reshape(data.shape)
         if self.starts is not None:
             done = done & self._own_starts(data)
-        outcomes = data["next", "success"].reshape(data.shape)[done]
+        outcomes = data["next", "success"].reshape(data.shape)[done].cpu()
         self.recent = torch.cat([self.recent, outcomes])[-self.window:]
         n = int(outcomes.numel())
         return (float(outcomes.float().mean()) if n else None), n
@@ -144,11 +144,12 @@ class SuccessTracker:
         states (not at an exploring start); carried across batches per env copy."""
         n, t = data.shape
         first = data["step_count"].reshape(n, t) == 0
-        value = torch.ones(n, t, dtype=torch.bool)
-        value[first] = ~self.starts.issued_by_pool(data["state"][first])
-        steps = torch.arange(t).expand(n, t)
+        value = torch.ones(n, t, dtype=torch.bool, device=first.device)
+        value[first] = ~self.starts.issued_by_pool(data["state"][first]).to(first.device)
+        steps = torch.arange(t, device=first.device).expand(n, t)
         last_start = torch.where(first, steps, -1).cummax(dim=1).values
-        carried = self._row_own if self._row_own is not None else torch.ones(n, dtype=torch.bool)
+        carried = (self._row_own if self._row_own is not None
+                   else torch.ones(n, dtype=torch.bool, device=first.device))
         own = torch.where(last_start >= 0, value.gather(1, last_start.clamp(min=0)),
                           carried[:, None])
         self._row_own = own[:, -1].clone()
@@ -204,39 +205,43 @@ class PPOLearner:
 
         ``init``: warm-start actor weights (a ``state_dict`` of :meth:`build_policy`'s
         architecture; its observation scaler is replaced by this env's); mean and scale are
-        the old edge's (resetting the scale to ~1 lost gridworld100's M2 -> MG, see
-        the README), the critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
+        the old edge's (resetting the scale did worse in the warm-start benchmark), the
+        critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
 
         Stops early when ``config.early_stop_success`` is set and the success rate over the
         last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
-        seeded from ``generator`` inside ``fork_rng``, so the caller's RNG state is untouched.
+        seeded from ``generator`` inside ``fork_rng`` (:func:`seeded_torch`), so the caller's
+        RNG state is untouched. The networks, the collector's policy and the loss run on
+        ``config.device``; the env keeps its own device and the returned policy is on it.
         """
-        with seeded_torch(generator, self.config.num_threads):
-            return self._train(make_env, budget, generator, init)
+        device = resolve_device(self.config.device)
+        with seeded_torch(generator, self.config.num_threads, device):
+            return self._train(make_env, budget, generator, init, device)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
-               init: dict[str, torch.Tensor] | None = None) -> TrainResult:
+               init: dict[str, torch.Tensor] | None, device: torch.device) -> TrainResult:
         cfg, clock = self.config, Clock()
         env = seeded_env(make_env, cfg.num_envs, generator)
+        home = env_device(env)                              # where the env's tensors live
         starts = ExploringStarts.install(env, cfg.explore_starts, cfg.explore_cells)
         counts = VisitCounts(cfg.explore_cell, cfg.explore_bonus) if cfg.explore_bonus else None
         obs_dim, action_dim = env_dims(env)
         bounds = observation_bounds(env) if cfg.normalize_observations else None
         actor = self.build_policy(obs_dim, action_dim, bounds)
         load_init(actor, init, keep=SCALER_BUFFERS)
-        critic = self._critic(obs_dim, bounds)
+        actor = actor.to(device)
+        critic = self._critic(obs_dim, bounds).to(device)
         gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
         loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon,
                               entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff,
                               critic_coeff=cfg.critic_coeff, loss_critic_type="smooth_l1",
                               normalize_advantage=cfg.normalize_advantage, functional=False)
         optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
-        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch),
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch, device=device),
                               sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch_size)
         n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
-        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
-                              total_frames=n_batches * cfg.frames_per_batch,
-                              auto_register_policy_transforms=False)
+        collector = make_collector(env, actor, device, frames_per_batch=cfg.frames_per_batch,
+                                   total_frames=n_batches * cfg.frames_per_batch)
         tracker, curve = SuccessTracker(cfg.early_stop_window, starts), []
         env_steps, stopped, losses = 0, False, {}
         restarts, last_success, any_success, gave_up = 0, 0, 0, False
@@ -258,13 +263,13 @@ class PPOLearner:
                 critic.load_state_dict(self._critic(obs_dim, bounds).state_dict())
                 optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
                 restarts, last_success = restarts + 1, env_steps
-            _report(curve[-1], actor, self.on_batch, bar, clock)
+            _report(curve[-1], actor, self.on_batch, bar, clock, home)
             if tracker.reached(cfg.early_stop_from):
                 if not cfg.early_stop_check:
                     stopped = True
                     break
-                check, _, steps = evaluate_best_mode(actor, make_env, cfg.early_stop_check,
-                                                     generator=generator)
+                check, _, steps = evaluate_best_mode(on_device(actor, home), make_env,
+                                                     cfg.early_stop_check, generator=generator)
                 env_steps, check_steps = env_steps + steps, check_steps + steps
                 checks.append({"env_steps": env_steps, "p": check.p})
                 if check.p >= cfg.early_stop_success:
@@ -278,6 +283,7 @@ class PPOLearner:
                 data["next", "reward"] = data["next", "reward"] + counts.update(
                     data["next", "state"]).unsqueeze(-1)
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
+            data = data.to(device)
             with torch.no_grad():
                 gae(data)                                   # "advantage", "value_target"
             buffer.extend(data.reshape(-1))
@@ -287,7 +293,7 @@ class PPOLearner:
         collector.shutdown()
         if bar is not None:
             bar.close()
-        return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
+        return TrainResult(policy=actor.to(home), curve=curve, env_steps=env_steps,
                            wall_time_s=clock.seconds(), stopped_early=stopped,
                            info={"learner": "ppo", "updates": len(curve) - int(stopped or gave_up),
                                  "restarts": restarts, "gave_up": gave_up,
@@ -331,13 +337,14 @@ def _progress(enabled: bool, total: int):
 
 
 def _report(point: CurvePoint, policy: TensorDictModule, on_batch: OnBatch | None, bar,
-            clock: Clock) -> None:
-    """Progress bar and the user hook (whose time the clock leaves out)."""
+            clock: Clock, home: torch.device) -> None:
+    """Progress bar and the user hook (whose time the clock leaves out; it gets the policy on
+    the env's device)."""
     if bar is not None:
         bar.update(point.env_steps - bar.n)
         if point.window_success_rate is not None:
             bar.set_postfix(success=f"{point.window_success_rate:.2f}")
     if on_batch is not None:
         t = time.perf_counter()
-        on_batch(point, policy)
+        on_batch(point, on_device(policy, home))
         clock.exclude(time.perf_counter() - t)

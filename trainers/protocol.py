@@ -39,6 +39,7 @@ Conventions every learner follows:
 
 from __future__ import annotations
 
+import copy
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -46,11 +47,14 @@ from typing import Any, Callable, Iterator, Protocol, runtime_checkable
 
 import torch
 from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
 __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
            "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
-           "seeded_env"]
+           "seeded_env",
+           "resolve_device", "DEVICES",
+           "env_device", "on_device", "make_collector"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
@@ -164,6 +168,29 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
+DEVICES = ("auto", "cpu", "cuda")
+"""the values of a learner's ``device`` setting (``"cuda:K"`` picks one GPU)"""
+
+
+def resolve_device(name: str, where: str = "[train] device") -> torch.device:
+    """The torch device a learner's ``device`` setting names: ``"auto"`` is CUDA where
+    ``torch.cuda.is_available()``, else the CPU.
+
+    :raises ConfigError: for another name, or for CUDA on a machine without it (naming
+        ``where``).
+    """
+    from .config import ConfigError
+
+    if not isinstance(name, str) or not (name in DEVICES or name.startswith("cuda:")):
+        raise ConfigError(f"{where}: must be one of {list(DEVICES)} (or 'cuda:K'), got {name!r}")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"{where}: {name!r} asked for, but torch finds no CUDA device here; "
+                          f"use 'cpu' or 'auto'")
+    return torch.device(name)
+
+
 @contextmanager
 def seeded_torch(generator: torch.Generator, num_threads: int = 0,
                  device: torch.device | str = "cpu") -> Iterator[None]:
@@ -182,6 +209,31 @@ def seeded_env(make_env: MakeEnv, num_envs: int, generator: torch.Generator) -> 
     env = make_env(num_envs)
     env.set_seed(draw_seed(generator))
     return env
+
+
+def env_device(env: EnvBase) -> torch.device:
+    """The device of ``env``'s tensors (the CPU for an env that declares none)."""
+    return torch.device(env.device) if env.device is not None else torch.device("cpu")
+
+
+def on_device(module: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``module`` itself when its parameters and buffers are on ``device``, else a copy there
+    (e.g. the policy a GPU learner trains, for an evaluation on a CPU env)."""
+    want = torch.device(device)
+    tensors = [*module.parameters(), *module.buffers()]
+    if all(t.device.type == want.type and (t.device.index or 0) == (want.index or 0)
+           for t in tensors):
+        return module
+    return copy.deepcopy(module).to(device)
+
+
+def make_collector(env: EnvBase, policy: TensorDictModule, device: torch.device,
+                   **kwargs: Any) -> Collector:
+    """A ``Collector`` whose policy runs on ``device`` and whose env and batches stay on the
+    env's own device (the learner moves a batch to ``device`` for the update)."""
+    return Collector(env, policy, policy_device=device, env_device=env_device(env),
+                     storing_device=env_device(env), auto_register_policy_transforms=False,
+                     **kwargs)
 
 
 def save_policy(policy: torch.nn.Module, path: str | os.PathLike) -> None:

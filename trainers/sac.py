@@ -12,15 +12,14 @@ from __future__ import annotations
 import math
 
 import torch
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from .config import SACConfig
 from .ppo import ACTIVATIONS, Clock, SuccessTracker, _progress, _report, make_actor
-from .protocol import (MakeEnv, OnBatch, TrainResult, env_dims, load_init, seeded_env,
-                       seeded_torch)
+from .protocol import (MakeEnv, OnBatch, TrainResult, env_device, env_dims, load_init,
+                       make_collector, resolve_device, seeded_env, seeded_torch)
 
 __all__ = ["SACLearner", "make_qvalue"]
 
@@ -50,31 +49,36 @@ class SACLearner:
               init: dict[str, torch.Tensor] | None = None) -> TrainResult:
         """Run SAC on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
 
-        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``. ``init``:
-        warm-start actor weights (the Q networks start fresh).
+        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``
+        (:func:`seeded_torch`). ``init``: warm-start actor weights (the Q networks start
+        fresh). The networks, the collector's policy and the loss run on ``config.device``;
+        the env keeps its own device and the returned policy is on it.
         """
-        with seeded_torch(generator, self.config.num_threads):
-            return self._train(make_env, budget, generator, init)
+        device = resolve_device(self.config.device)
+        with seeded_torch(generator, self.config.num_threads, device):
+            return self._train(make_env, budget, generator, init, device)
 
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
-               init: dict[str, torch.Tensor] | None = None) -> TrainResult:
+               init: dict[str, torch.Tensor] | None, device: torch.device) -> TrainResult:
         cfg, clock = self.config, Clock()
         env = seeded_env(make_env, cfg.num_envs, generator)
+        home = env_device(env)                              # where the env's tensors live
         obs_dim, action_dim = env_dims(env)
         actor = self.build_policy(obs_dim, action_dim)
         load_init(actor, init)
-        qvalue = make_qvalue(obs_dim, action_dim, cfg.hidden_sizes, cfg.activation)
+        actor = actor.to(device)
+        qvalue = make_qvalue(obs_dim, action_dim, cfg.hidden_sizes, cfg.activation).to(device)
         loss_fn = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2",
                           alpha_init=cfg.alpha_init, target_entropy=-float(action_dim))
         loss_fn.make_value_estimator(gamma=cfg.gamma)
         target_update = SoftUpdate(loss_fn, tau=cfg.tau)
         optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
-        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size, device=device),
+                              batch_size=cfg.batch_size)
         n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
-        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
-                              total_frames=n_batches * cfg.frames_per_batch,
-                              init_random_frames=cfg.init_random_frames,
-                              auto_register_policy_transforms=False)
+        collector = make_collector(env, actor, device, frames_per_batch=cfg.frames_per_batch,
+                                   total_frames=n_batches * cfg.frames_per_batch,
+                                   init_random_frames=cfg.init_random_frames)
         grad_steps = max(1, round(cfg.utd_ratio * cfg.frames_per_batch))
         tracker, curve = SuccessTracker(cfg.early_stop_window), []
         env_steps, stopped, losses = 0, False, {}
@@ -82,12 +86,12 @@ class SACLearner:
         for data in collector:
             env_steps += data.numel()
             curve.append(tracker.point(data, env_steps, clock.seconds()))
-            _report(curve[-1], actor, self.on_batch, bar, clock)
+            _report(curve[-1], actor, self.on_batch, bar, clock, home)
             if tracker.reached(cfg.early_stop_success):
                 stopped = True
                 break
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
-            buffer.extend(data.reshape(-1))
+            buffer.extend(data.reshape(-1).to(device))
             if env_steps < cfg.init_random_frames:
                 continue
             for _ in range(grad_steps):
@@ -101,7 +105,7 @@ class SACLearner:
         collector.shutdown()
         if bar is not None:
             bar.close()
-        return TrainResult(policy=actor, curve=curve, env_steps=env_steps,
+        return TrainResult(policy=actor.to(home), curve=curve, env_steps=env_steps,
                            wall_time_s=clock.seconds(), stopped_early=stopped,
                            info={"learner": "sac", "last_losses": losses,
                                  "config": cfg.to_dict()})
