@@ -126,8 +126,9 @@ class TargetFeatures:
         straight = target_features(state, self.anchor)
         if self.field is None:
             return straight
-        direction = self.field.direction(state).to(straight.dtype)
-        distance = self.field(state).to(straight.dtype)
+        on_grid = state.cpu()                      # the field's grid lives on the CPU
+        direction = self.field.direction(on_grid).to(straight.device, straight.dtype)
+        distance = self.field(on_grid).to(straight.device, straight.dtype)
         angle = torch.atan2(direction[..., 1], direction[..., 0])
         ok = torch.isfinite(angle) & torch.isfinite(distance)
         return torch.where(ok[..., None], torch.stack((angle, distance), dim=-1), straight)
@@ -266,9 +267,9 @@ class EdgeTaskTransform(Transform):
     def _reset(self, tensordict: TensorDictBase,
                tensordict_reset: TensorDictBase) -> TensorDictBase:
         self._observe(tensordict_reset)
-        shape = (*tensordict_reset.batch_size, 1)
-        tensordict_reset.set("success", torch.zeros(shape, dtype=torch.bool))
-        tensordict_reset.set("violated", torch.zeros(shape, dtype=torch.bool))
+        shape, device = (*tensordict_reset.batch_size, 1), tensordict_reset.get("state").device
+        tensordict_reset.set("success", torch.zeros(shape, dtype=torch.bool, device=device))
+        tensordict_reset.set("violated", torch.zeros(shape, dtype=torch.bool, device=device))
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -293,7 +294,7 @@ class EdgeTaskTransform(Transform):
     def _geodesic_rho(self, rho: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """Outside the target: minus the longer of the straight and the geodesic distance
         (the grid can put a state's cell at distance 0 while the state is not yet in)."""
-        far = torch.maximum(-rho, self.geodesic(state).to(rho.dtype))
+        far = torch.maximum(-rho, self.geodesic(state.cpu()).to(rho.device, rho.dtype))
         return torch.where(rho > 0, rho, -far)
 
     def _potential(self, rho: torch.Tensor) -> torch.Tensor:
@@ -323,7 +324,8 @@ class EdgeTaskTransform(Transform):
         d = self.state_dim
         f_lo = [-math.pi, 0.0] if d == 2 else [-1.0] * d + [0.0]
         f_hi = [math.pi, self.distance_bound] if d == 2 else [1.0] * d + [self.distance_bound]
-        lo, hi = (torch.cat((b, torch.tensor(f, dtype=obs.dtype).expand(*obs.shape[:-1], -1)), -1)
+        lo, hi = (torch.cat((b, torch.tensor(f, dtype=obs.dtype, device=b.device)
+                             .expand(*obs.shape[:-1], -1)), -1)
                   for b, f in zip(bounds, (f_lo, f_hi)))
         return Bounded(low=lo, high=hi, shape=shape, dtype=obs.dtype, device=obs.device)
 

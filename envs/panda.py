@@ -287,12 +287,15 @@ class PandaEnv(StartSamplerSlot, EnvBase):
     :param start_sampler: ``(n, generator) -> Tensor[n, 3]`` of end-effector positions;
         default: panda-gym's neutral end-effector position.
     :param seed: seed of :attr:`generator`.
+    :param device: where the returned tensors, :attr:`generator` and the specs live (the
+        simulators themselves run on the CPU).
     """
 
     state_dim: int = 3
 
     def __init__(self, num_envs: int = 1, params: PandaParams | None = None, *,
-                 start_sampler: StartSampler | None = None, seed: int = 0) -> None:
+                 start_sampler: StartSampler | None = None, seed: int = 0,
+                 device: torch.device | str = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"PandaEnv: num_envs must be a positive int, got {num_envs!r}")
         if num_envs > MAX_PANDA_ENVS:
@@ -302,11 +305,11 @@ class PandaEnv(StartSamplerSlot, EnvBase):
                 f"batch ([search] eval_episodes / final_episodes, [train] num_envs / "
                 f"early_stop_check) or use "
                 f"kind = \"point3d\"")
-        super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
+        super().__init__(batch_size=torch.Size([num_envs]), device=device)
         self.params = params if params is not None else PandaParams()
         self.num_envs = num_envs
         self.observation_dim = 6 if self.params.observe_velocity else 3
-        self.generator = torch.Generator()
+        self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self._sampler: StartSampler = FixedSampler(torch.tensor(NEUTRAL_EE))
         if start_sampler is not None:
@@ -341,10 +344,10 @@ class PandaEnv(StartSamplerSlot, EnvBase):
         pv = torch.tensor([c.ee_position_velocity() for c in self._copies], dtype=torch.float32)
         pos = pv[:, 0].contiguous()
         obs = pv.flatten(1) if self.params.observe_velocity else pos.clone()
-        n = self.num_envs
-        return {"state": pos, "observation": obs,
-                "done": torch.zeros(n, 1, dtype=torch.bool),
-                "terminated": torch.zeros(n, 1, dtype=torch.bool)}
+        n, device = self.num_envs, self.device
+        return {"state": pos.to(device), "observation": obs.to(device),
+                "done": torch.zeros(n, 1, dtype=torch.bool, device=device),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool, device=device)}
 
     def _check_starts(self, starts: torch.Tensor) -> None:
         wall = self.params.wall
@@ -357,13 +360,13 @@ class PandaEnv(StartSamplerSlot, EnvBase):
                                 f"(closed box)")
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
-        mask = _reset_mask(tensordict, self.num_envs)
+        mask = _reset_mask(tensordict, self.num_envs)               # on the CPU, as PyBullet
         rows = mask.nonzero().flatten().tolist()
         if rows:
             starts = draw_starts(self._sampler, len(rows), self.generator, 3, "PandaEnv")
             self._check_starts(starts)
             errors = self.last_placement_error.clone()
-            for row, start in zip(rows, starts.to(torch.float64).numpy()):
+            for row, start in zip(rows, starts.to("cpu", torch.float64).numpy()):
                 err = self._copies[row].place(start)
                 if err > self.params.ik_tolerance:
                     raise SpecError(
@@ -378,11 +381,11 @@ class PandaEnv(StartSamplerSlot, EnvBase):
         return TensorDict(self._read(), batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action").detach().to(torch.float64).numpy()
+        actions = tensordict.get("action").detach().to("cpu", torch.float64).numpy()
         self.last_refused = torch.tensor([c.step(a) for c, a in zip(self._copies, actions)],
                                          dtype=torch.bool)
         out = self._read()
-        out["reward"] = torch.zeros(self.num_envs, 1)
+        out["reward"] = torch.zeros(self.num_envs, 1, device=self.device)
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _set_seed(self, seed: int | None) -> None:
@@ -467,13 +470,15 @@ def panda_wall_task() -> PandaWallTask:
 
 def make_panda_wall_env(num_envs: int = 1, *,
                         backend: Literal["pybullet", "point3d"] = "pybullet",
-                        seed: int = 0, wall: Box | None = None) -> PandaEnv | Point3DEnv:
+                        seed: int = 0, wall: Box | None = None,
+                        device: torch.device | str = "cpu") -> PandaEnv | Point3DEnv:
     """The base env of ``panda_wall``: WALL installed, starts uniform over ``START``.
 
     :param num_envs: batch size (keep it small for ``"pybullet"``).
     :param backend: ``"pybullet"`` for the real :class:`PandaEnv`, ``"point3d"`` for the cheap
         :class:`~autospec.envs.point3d.Point3DEnv` with the same geometry (tests, debugging).
     :param seed: seed of the env's generator.
+    :param device: the env's device.
     :param wall: the invisible wall (default: the task's ``WALL``).
     """
     task = panda_wall_task()
@@ -484,9 +489,9 @@ def make_panda_wall_env(num_envs: int = 1, *,
     sampler = RegionSampler(task.start, 3)
     if backend == "pybullet":
         return PandaEnv(num_envs, PandaParams(workspace=task.workspace, wall=wall),
-                        start_sampler=sampler, seed=seed)
+                        start_sampler=sampler, seed=seed, device=device)
     if backend == "point3d":
         return Point3DEnv(num_envs, Point3DParams(workspace=task.workspace, wall=wall),
-                          start_sampler=sampler, seed=seed)
+                          start_sampler=sampler, seed=seed, device=device)
     raise ValueError(f"make_panda_wall_env: unknown backend {backend!r} (expected 'pybullet' "
                      f"or 'point3d')")

@@ -160,17 +160,20 @@ def set_arm_specs(env: EnvBase, state: TensorSpec, observation: TensorSpec) -> N
         shape=(n,), device=device)
 
 
-def _reset_mask(tensordict: TensorDictBase | None, n: int) -> torch.Tensor:
-    """The rows to reset, ``[n]`` bool, from an optional ``"_reset"`` entry (``[n]`` or ``[n, 1]``)."""
+def _reset_mask(tensordict: TensorDictBase | None, n: int,
+                device: torch.device | str = "cpu") -> torch.Tensor:
+    """The rows to reset, ``[n]`` bool on ``device``, from an optional ``"_reset"`` entry
+    (``[n]`` or ``[n, 1]``)."""
     mask = None if tensordict is None else tensordict.get("_reset", None)
     if mask is None:
-        return torch.ones(n, dtype=torch.bool)
-    return mask.reshape(n, -1).any(-1)
+        return torch.ones(n, dtype=torch.bool, device=device)
+    return mask.reshape(n, -1).any(-1).to(device)
 
 
 def draw_starts(sampler: StartSampler, k: int, generator: torch.Generator, state_dim: int,
                 env_name: str) -> torch.Tensor:
-    """Call ``sampler(k, generator)`` and check what comes back (``[k, state_dim]``, finite)."""
+    """Call ``sampler(k, generator)`` and check what comes back (``[k, state_dim]``, finite);
+    float32 on the generator's device."""
     starts = sampler(k, generator)
     if not isinstance(starts, torch.Tensor):
         raise SpecError(f"{env_name}: the start sampler {sampler!r} returned "
@@ -178,7 +181,7 @@ def draw_starts(sampler: StartSampler, k: int, generator: torch.Generator, state
     if tuple(starts.shape) != (k, state_dim):
         raise SpecError(f"{env_name}: the start sampler {sampler!r} returned shape "
                         f"{tuple(starts.shape)} for {k} start(s), expected ({k}, {state_dim})")
-    starts = starts.to(torch.float32)
+    starts = starts.to(generator.device, torch.float32)
     if not torch.isfinite(starts).all():
         raise SpecError(f"{env_name}: the start sampler {sampler!r} returned non-finite states")
     return starts
@@ -197,25 +200,27 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
     :param params: the geometry.
     :param start_sampler: ``(n, generator) -> Tensor[n, 3]``; see :meth:`set_start_sampler`.
     :param seed: seed of :attr:`generator` (the only source of randomness).
+    :param device: where the state, the geometry tensors, :attr:`generator` and the specs live.
     """
 
     state_dim: int = 3
 
     def __init__(self, num_envs: int = 1, params: Point3DParams | None = None, *,
-                 start_sampler: StartSampler | None = None, seed: int = 0) -> None:
+                 start_sampler: StartSampler | None = None, seed: int = 0,
+                 device: torch.device | str = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"Point3DEnv: num_envs must be a positive int, got {num_envs!r}")
-        super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
+        super().__init__(batch_size=torch.Size([num_envs]), device=device)
         self.params = params if params is not None else Point3DParams()
         self.num_envs = num_envs
         self.observation_dim = 3
-        self._t = self.params.tensors(torch.float32)
-        self.generator = torch.Generator()
+        self._t = self.params.tensors(torch.float32, self.device)
+        self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self._sampler: StartSampler = FixedSampler(torch.tensor(NEUTRAL_EE))
         if start_sampler is not None:
             self.set_start_sampler(start_sampler)
-        self._state = torch.zeros(num_envs, 3)
+        self._state = torch.zeros(num_envs, 3, device=self.device)
         self._make_specs()
 
     # ------------------------------------------------------------------ torchrl
@@ -227,10 +232,10 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
                       Bounded(low=lo.clone(), high=hi.clone(), shape=(n, 3), dtype=torch.float32))
 
     def _out(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
-        n = self.num_envs
+        n, device = self.num_envs, self.device
         return {"state": state.clone(), "observation": state.clone(),
-                "done": torch.zeros(n, 1, dtype=torch.bool),
-                "terminated": torch.zeros(n, 1, dtype=torch.bool)}
+                "done": torch.zeros(n, 1, dtype=torch.bool, device=device),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool, device=device)}
 
     def _check_starts(self, starts: torch.Tensor) -> None:
         ws = self.params.workspace
@@ -247,7 +252,7 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
                                 f"{self.params.wall.describe()} (closed box)")
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
-        mask = _reset_mask(tensordict, self.num_envs)
+        mask = _reset_mask(tensordict, self.num_envs, self.device)
         k = int(mask.sum())
         state = self._state.clone()
         if k:
@@ -261,7 +266,7 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
         action = tensordict.get("action").to(torch.float32)
         self._state, _ = point3d_step(self._state, action, self.params, self._t)
         out = self._out(self._state)
-        out["reward"] = torch.zeros(self.num_envs, 1)
+        out["reward"] = torch.zeros(self.num_envs, 1, device=self.device)
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _set_seed(self, seed: int | None) -> None:

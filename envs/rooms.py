@@ -37,6 +37,7 @@ keys ``"state"`` and ``"observation"`` (both the position ``(x, y)``, float32 ``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -90,6 +91,13 @@ class LayoutTensors:
     """Number of room rows."""
     cols: int
     """Number of room columns (the table has ``cols + 1`` entries per strip row)."""
+
+    def to(self, device: torch.device | str) -> "LayoutTensors":
+        """The same tables on ``device`` (itself when they are already there)."""
+        if self.gaps.device == torch.device(device):
+            return self
+        gaps = self.gaps.to(device)
+        return dataclasses.replace(self, gaps=gaps, gaps_flat=gaps.reshape(-1).contiguous())
 
 
 @lru_cache(maxsize=64)
@@ -255,6 +263,9 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
     :param compile_dynamics: step with the ``torch.compile``-d dynamics (same rule, end points
         equal up to float32 rounding of cos/sin; the first step compiles for 5-30 s, so leave
         it off in tests and short scripts).
+    :param action_noise: std of Gaussian actuation noise (see :attr:`action_noise`).
+    :param device: where the state, the layout tables, :attr:`generator` and the specs live
+        (start samplers draw on it, see :mod:`autospec.envs.samplers`).
 
     Keys: ``"state"`` / ``"observation"`` float32 ``[N, 2]`` (position; identical copies),
     ``"action"`` float32 ``[N, 2]`` in ``[-1, 1]``, ``"reward"`` ``[N, 1]`` (0),
@@ -268,7 +279,7 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
     def __init__(self, layout: RoomsLayout = NINE_ROOMS, num_envs: int = 1, *,
                  start_sampler: StartSampler | None = None, seed: int = 0,
                  check_starts: bool = True, compile_dynamics: bool = False,
-                 action_noise: float = 0.0) -> None:
+                 action_noise: float = 0.0, device: torch.device | str = "cpu") -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"RoomsEnv: num_envs must be a positive int, got {num_envs!r}")
         if not (isinstance(action_noise, (int, float)) and 0.0 <= action_noise < float("inf")):
@@ -276,9 +287,10 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
                              f"{action_noise!r}")
         if not isinstance(layout, RoomsLayout):
             raise TypeError(f"RoomsEnv: layout must be a RoomsLayout, got {type(layout).__name__}")
-        super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
+        super().__init__(batch_size=torch.Size([num_envs]), device=device)
+        device = self.device
         self.layout = layout
-        self.tables = layout_tensors(layout)
+        self.tables = layout_tensors(layout).to(device)
         self.num_envs = num_envs
         self.check_starts = check_starts
         self.compile_dynamics = compile_dynamics
@@ -286,22 +298,26 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
         """std of Gaussian noise added to every action before the move (actuation noise;
         drawn with :attr:`generator`; the step then clips ``v`` and wraps ``theta``); 0:
         deterministic"""
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator(device=device).manual_seed(int(seed))
         self._sampler: StartSampler = (
             start_sampler if start_sampler is not None
             else RegionSampler(layout.room_centre(0, 0), 2))
-        self._state = torch.zeros(num_envs, 2)
+        self._state = torch.zeros(num_envs, 2, device=device)
         n = torch.Size([num_envs])
         xmax, ymax = layout.extent
-        box = Bounded(low=torch.zeros(num_envs, 2),
-                      high=torch.tensor([xmax, ymax], dtype=torch.float32).expand(num_envs, 2),
-                      shape=(num_envs, 2), dtype=torch.float32)
-        self.observation_spec = Composite(state=box.clone(), observation=box.clone(), shape=n)
-        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(num_envs, 2), dtype=torch.float32)
-        self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32)
+        high = torch.tensor([xmax, ymax], dtype=torch.float32, device=device)
+        box = Bounded(low=torch.zeros(num_envs, 2, device=device),
+                      high=high.expand(num_envs, 2), shape=(num_envs, 2), dtype=torch.float32,
+                      device=device)
+        self.observation_spec = Composite(state=box.clone(), observation=box.clone(), shape=n,
+                                          device=device)
+        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(num_envs, 2), dtype=torch.float32,
+                                   device=device)
+        self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32, device=device)
         self.done_spec = Composite(
-            done=Categorical(2, shape=(num_envs, 1), dtype=torch.bool),
-            terminated=Categorical(2, shape=(num_envs, 1), dtype=torch.bool), shape=n)
+            done=Categorical(2, shape=(num_envs, 1), dtype=torch.bool, device=device),
+            terminated=Categorical(2, shape=(num_envs, 1), dtype=torch.bool, device=device),
+            shape=n, device=device)
 
     # ------------------------------------------------------------------ contract
     @property
@@ -311,7 +327,7 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
 
     def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
         """Uniform actions in ``[-1, 1]^2`` drawn with :attr:`generator` (reproducible)."""
-        a = torch.rand(self.num_envs, 2, generator=self.generator) * 2.0 - 1.0
+        a = torch.rand(self.num_envs, 2, generator=self.generator, device=self.device) * 2.0 - 1.0
         if tensordict is None:
             return TensorDict({"action": a}, batch_size=self.batch_size)
         tensordict.set("action", a)
@@ -324,7 +340,7 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
             got = tuple(starts.shape) if isinstance(starts, torch.Tensor) else type(starts).__name__
             raise ValueError(f"RoomsEnv: the start sampler {self._sampler!r} returned "
                              f"{got}, expected a tensor of shape ({n}, 2)")
-        starts = starts.to(torch.float32)
+        starts = starts.to(self.device, torch.float32)
         if self.check_starts:
             bad = ~in_free_space(starts, self.tables)
             if bool(bad.any()):
@@ -345,7 +361,7 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
                 state = self._state.clone()
                 state[rows] = self._draw_starts(n)
                 self._state = state
-        false = torch.zeros(self.num_envs, 1, dtype=torch.bool)
+        false = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         return TensorDict({"state": self._state, "observation": self._state.clone(),
                            "done": false, "terminated": false.clone()},
                           batch_size=self.batch_size)
@@ -353,17 +369,19 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if self.action_noise:
-            noise = torch.randn(action.shape, generator=self.generator) * self.action_noise
+            noise = torch.randn(action.shape, generator=self.generator,
+                                device=self.device) * self.action_noise
             action = action + noise.to(action.dtype)       # the step clips v, wraps theta
         new = rooms_step(self._state, action, self.tables, compiled=self.compile_dynamics)
         self._state = new
-        false = torch.zeros(self.num_envs, 1, dtype=torch.bool)
+        false = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         return TensorDict({"state": new, "observation": new.clone(),
-                           "reward": torch.zeros(self.num_envs, 1),
+                           "reward": torch.zeros(self.num_envs, 1, device=self.device),
                            "done": false, "terminated": false.clone()},
                           batch_size=self.batch_size)
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
-            seed = int(torch.randint(0, 2**62, (), generator=self.generator))
+            seed = int(torch.randint(0, 2**62, (), generator=self.generator,
+                                     device=self.device))
         self.generator.manual_seed(int(seed))

@@ -3,7 +3,8 @@
 A sampler is any callable ``(n, generator) -> Tensor[n, state_dim]``. Every base environment
 of ``autospec.envs`` holds one (``env.set_start_sampler(s)``) and calls it in ``_reset`` for the
 rows being reset, with the env's own ``torch.Generator`` — collectors never pass reset inputs,
-so the start distribution belongs to the env.
+so the start distribution belongs to the env. The samplers here draw on the generator's device
+(an env on a GPU holds a generator there) and return states on it.
 """
 
 from __future__ import annotations
@@ -38,7 +39,11 @@ class RegionSampler:
                             f"{self.region.dims}, the state has dims 0..{self.state_dim - 1}")
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        return self.region.sample(n, generator)
+        if generator.device.type == "cpu":
+            return self.region.sample(n, generator)
+        # region sampling runs on the CPU: seed a CPU generator from the device's one
+        seed = int(torch.randint(2**62, (), generator=generator, device=generator.device))
+        return self.region.sample(n, torch.Generator().manual_seed(seed)).to(generator.device)
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,8 +58,9 @@ class StateSetSampler:
                             f"shape {tuple(self.states.shape)}")
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(self.states.shape[0], (n,), generator=generator)
-        return self.states[idx].to(torch.float32)
+        idx = torch.randint(self.states.shape[0], (n,), generator=generator,
+                            device=generator.device)
+        return self.states.to(idx.device)[idx].to(torch.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +70,7 @@ class FixedSampler:
     state: torch.Tensor
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        return self.state.to(torch.float32).expand(n, -1).clone()
+        return self.state.to(generator.device, torch.float32).expand(n, -1).clone()
 
 
 class StartSamplerSlot:

@@ -109,7 +109,7 @@ class SpecMonitor(Transform):
     # ------------------------------------------------------------------ helpers
     def _observation(self, obs: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         if self._centre is not None:
-            obs = (obs - self._centre) / self._half
+            obs = (obs - self._centre.to(obs.device)) / self._half.to(obs.device)
         return torch.cat([obs.to(torch.float32), memory.to(torch.float32)], dim=-1)
 
     def _write(self, td: TensorDictBase, memory: torch.Tensor
@@ -134,7 +134,7 @@ class SpecMonitor(Transform):
         if violated is None:
             violated = m.violated(new)
         bonus = m.progress(new).sub_(m.progress(old)).mul_(w.progress_bonus)
-        pending = m.alive(new) & ~m.reached(new)[:, m.edge_target] & m.useful_edge
+        pending = m.alive(new) & ~m.reached(new)[:, m.edge_target] & m.useful_edge.to(new.device)
         target_rob = rob[:, m.edge_target_region].clamp(-w.dense_clip, 0.0)
         dense = target_rob.masked_fill(~pending, -math.inf).amax(-1)
         dense = dense.masked_fill(~pending.any(-1), 0.0)

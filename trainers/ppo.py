@@ -36,8 +36,8 @@ from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
 from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_device, env_dims,
-                       load_init, make_collector, on_device, resolve_device, seeded_env,
-                       seeded_torch)
+                       load_init, make_collector, on_device, resolve_device, same_device,
+                       seeded_env, seeded_torch)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS"]
@@ -283,7 +283,8 @@ class PPOLearner:
                 data["next", "reward"] = data["next", "reward"] + counts.update(
                     data["next", "state"]).unsqueeze(-1)
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
-            data = data.to(device)
+            if not same_device(device, home):
+                data = data.to(device)
             with torch.no_grad():
                 gae(data)                                   # "advantage", "value_target"
             buffer.extend(data.reshape(-1))

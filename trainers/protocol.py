@@ -54,7 +54,7 @@ __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "sa
            "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
            "seeded_env",
            "resolve_device", "DEVICES",
-           "env_device", "on_device", "make_collector"]
+           "env_device", "same_device", "on_device", "make_collector"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
@@ -219,10 +219,7 @@ def env_device(env: EnvBase) -> torch.device:
 def on_device(module: torch.nn.Module, device: torch.device) -> torch.nn.Module:
     """``module`` itself when its parameters and buffers are on ``device``, else a copy there
     (e.g. the policy a GPU learner trains, for an evaluation on a CPU env)."""
-    want = torch.device(device)
-    tensors = [*module.parameters(), *module.buffers()]
-    if all(t.device.type == want.type and (t.device.index or 0) == (want.index or 0)
-           for t in tensors):
+    if all(same_device(t.device, device) for t in [*module.parameters(), *module.buffers()]):
         return module
     return copy.deepcopy(module).to(device)
 
@@ -231,9 +228,16 @@ def make_collector(env: EnvBase, policy: TensorDictModule, device: torch.device,
                    **kwargs: Any) -> Collector:
     """A ``Collector`` whose policy runs on ``device`` and whose env and batches stay on the
     env's own device (the learner moves a batch to ``device`` for the update)."""
-    return Collector(env, policy, policy_device=device, env_device=env_device(env),
-                     storing_device=env_device(env), auto_register_policy_transforms=False,
-                     **kwargs)
+    home = env_device(env)
+    if not same_device(home, device):    # on one device the collector needs no casts
+        kwargs.update(policy_device=device, env_device=home, storing_device=home)
+    return Collector(env, policy, auto_register_policy_transforms=False, **kwargs)
+
+
+def same_device(a: torch.device | str, b: torch.device | str) -> bool:
+    """Whether two device names mean the same device (``"cuda"`` is ``"cuda:0"``)."""
+    a, b = torch.device(a), torch.device(b)
+    return a.type == b.type and (a.index or 0) == (b.index or 0)
 
 
 def save_policy(policy: torch.nn.Module, path: str | os.PathLike) -> None:

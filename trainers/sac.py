@@ -91,7 +91,7 @@ class SACLearner:
                 stopped = True
                 break
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
-            buffer.extend(data.reshape(-1).to(device))
+            buffer.extend(data.reshape(-1))          # the storage moves it to its device
             if env_steps < cfg.init_random_frames:
                 continue
             for _ in range(grad_steps):
