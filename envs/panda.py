@@ -69,8 +69,9 @@ from torchrl.envs import EnvBase
 from autospec.specs import Box, Region, SpecError
 from autospec.specs.spec import Spec
 
+from .base_specs import set_base_specs
 from .point3d import (NEUTRAL_EE, PANDA_STEP_SIZE, PANDA_WORKSPACE, Point3DEnv, Point3DParams,
-                      _check_xyz_box, _reset_mask, draw_starts, set_arm_specs)
+                      _check_xyz_box, _reset_mask, draw_starts)
 from .samplers import FixedSampler, RegionSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
@@ -337,8 +338,9 @@ class PandaEnv(StartSamplerSlot, EnvBase):
     # ------------------------------------------------------------------ torchrl
     def _make_specs(self) -> None:
         n = self.num_envs
-        set_arm_specs(self, Unbounded(shape=(n, 3), dtype=torch.float32),
-                      Unbounded(shape=(n, self.observation_dim), dtype=torch.float32))
+        set_base_specs(self, Unbounded(shape=(n, 3), dtype=torch.float32),
+                       Unbounded(shape=(n, self.observation_dim), dtype=torch.float32),
+                       action_dim=3)
 
     def _read(self) -> dict[str, torch.Tensor]:
         pv = torch.tensor([c.ee_position_velocity() for c in self._copies], dtype=torch.float32)

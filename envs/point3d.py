@@ -31,16 +31,17 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 
 from autospec.specs import Box, SpecError
 
+from .base_specs import set_base_specs
 from .samplers import FixedSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "NEUTRAL_EE", "PANDA_WORKSPACE", "PANDA_STEP_SIZE", "Point3DParams", "point3d_step",
-    "segment_hits_box", "draw_starts", "set_arm_specs", "Point3DEnv",
+    "segment_hits_box", "draw_starts", "Point3DEnv",
 ]
 
 #: panda-gym's neutral end-effector position of ``PandaReach-v3`` (metres, world frame;
@@ -144,22 +145,6 @@ def point3d_step(state: torch.Tensor, action: torch.Tensor, params: Point3DParam
     return torch.where(refused.unsqueeze(-1), state, proposal), refused
 
 
-def set_arm_specs(env: EnvBase, state: TensorSpec, observation: TensorSpec) -> None:
-    """Install the specs the arm worlds share on ``env`` (``batch_size=[N]``): ``"state"`` and
-    ``"observation"`` as given, actions in ``[-1, 1]^3``, a float reward and the
-    done/terminated flags, all on ``env.device``."""
-    n, device = env.batch_size[0], env.device
-    env.observation_spec = Composite(state=state, observation=observation, shape=(n,),
-                                     device=device)
-    env.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, 3), dtype=torch.float32,
-                              device=device)
-    env.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32, device=device)
-    env.done_spec = Composite(
-        done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
-        terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
-        shape=(n,), device=device)
-
-
 def _reset_mask(tensordict: TensorDictBase | None, n: int,
                 device: torch.device | str = "cpu") -> torch.Tensor:
     """The rows to reset, ``[n]`` bool on ``device``, from an optional ``"_reset"`` entry
@@ -228,8 +213,9 @@ class Point3DEnv(StartSamplerSlot, EnvBase):
         n = self.num_envs
         lo = self._t["ws_lo"].expand(n, 3).clone()
         hi = self._t["ws_hi"].expand(n, 3).clone()
-        set_arm_specs(self, Bounded(low=lo, high=hi, shape=(n, 3), dtype=torch.float32),
-                      Bounded(low=lo.clone(), high=hi.clone(), shape=(n, 3), dtype=torch.float32))
+        set_base_specs(self, Bounded(low=lo, high=hi, shape=(n, 3), dtype=torch.float32),
+                       Bounded(low=lo.clone(), high=hi.clone(), shape=(n, 3), dtype=torch.float32),
+                       action_dim=3)
 
     def _out(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
         n, device = self.num_envs, self.device

@@ -44,9 +44,10 @@ from functools import lru_cache
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 
+from .base_specs import set_base_specs
 from .layouts import MAX_STEP, NINE_ROOMS, RoomsLayout
 from .samplers import RegionSampler, StartSampler, StartSamplerSlot
 
@@ -303,21 +304,12 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
             start_sampler if start_sampler is not None
             else RegionSampler(layout.room_centre(0, 0), 2))
         self._state = torch.zeros(num_envs, 2, device=device)
-        n = torch.Size([num_envs])
         xmax, ymax = layout.extent
         high = torch.tensor([xmax, ymax], dtype=torch.float32, device=device)
         box = Bounded(low=torch.zeros(num_envs, 2, device=device),
                       high=high.expand(num_envs, 2), shape=(num_envs, 2), dtype=torch.float32,
                       device=device)
-        self.observation_spec = Composite(state=box.clone(), observation=box.clone(), shape=n,
-                                          device=device)
-        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(num_envs, 2), dtype=torch.float32,
-                                   device=device)
-        self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32, device=device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(num_envs, 1), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(num_envs, 1), dtype=torch.bool, device=device),
-            shape=n, device=device)
+        set_base_specs(self, box.clone(), box.clone(), action_dim=2)
 
     # ------------------------------------------------------------------ contract
     @property
