@@ -22,8 +22,8 @@ few millimetres through its dynamics; the target clipping pulls it back.
 
 **Wall mechanism (refusal).** Before a step the positions of the 9 controlled joints are
 recorded. After every physics substep (2 ms) the straight segment the end effector moved
-along in it (at most ~5 mm, measured over random rollouts) is tested against the wall box inflated by ``wall_margin``; if it touches it,
-the step is refused: the joints are reset to the recorded positions with zero velocity (the
+along in it (at most ~5 mm, measured over random rollouts) is tested against the wall box
+inflated by ``wall_margin``; if it touches it, the step is refused: the joints are reset to the recorded positions with zero velocity (the
 arm stands still where the step began, like the point world's refused step, and the end
 effector is exactly back at its pre-step position). PyBullet's ``saveState`` /
 ``restoreState`` would restore the same pose, but ``saveState`` costs ~4 ms, more than a step;

@@ -24,6 +24,9 @@ Conventions every learner follows:
   and may round up to a whole batch; it reports what it used in ``TrainResult.env_steps``.
 * All randomness comes from ``generator``: seed torch (inside ``torch.random.fork_rng``)
   and the env (``env.set_seed``) from draws of it, so equal generators give equal results.
+* Devices: the env decides where its tensors live (``env.device``). A learner may train on
+  another one (``PPOConfig.device``: the networks, the collector's policy and the loss there;
+  batches cross over once per update) and hands the policy back on the env's device.
 * The returned policy maps ``"observation" -> "action"`` on any batch, samples when the
   exploration type is RANDOM and is deterministic under
   ``set_exploration_type(ExplorationType.DETERMINISTIC)`` (evaluation).
@@ -158,7 +161,7 @@ def draw_seed(generator: torch.Generator) -> int:
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``torch.set_num_threads(n)`` and restore the old value (``n <= 0``:
     leave it). Small batched MLPs are fastest on one thread; on a busy 2-core machine two
-    threads can be 40x slower (thread hand-off), see ``TORCHRL_NOTES.md``."""
+    threads can be 40x slower (thread hand-off)."""
     old = torch.get_num_threads()
     if n > 0:
         torch.set_num_threads(n)
