@@ -187,11 +187,15 @@ def resolve_device(name: str, where: str = "[train] device") -> torch.device:
     if not isinstance(name, str) or not (name in DEVICES or name.startswith("cuda:")):
         raise ConfigError(f"{where}: must be one of {list(DEVICES)} (or 'cuda:K'), got {name!r}")
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
         raise ConfigError(f"{where}: {name!r} asked for, but torch finds no CUDA device here; "
                           f"use 'cpu' or 'auto'")
-    return torch.device(name)
+    device = torch.device(name)
+    # indexed, so that the collector sees the policy already on its device and does not copy it
+    return device if device.index is not None else torch.device("cuda", torch.cuda.current_device())
 
 
 @contextmanager
