@@ -17,7 +17,7 @@ from autospec.specs.graph import AbstractGraph  # noqa: E402
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from autospec.run import RunOutcome
+    from autospec.outcome import RunOutcome
     from autospec.scenario import Scenario
 
 __all__ = ["run_figures", "run_figure_set", "show_scenario", "scenario_figure_set",

@@ -24,6 +24,9 @@ Conventions every learner follows:
   and may round up to a whole batch; it reports what it used in ``TrainResult.env_steps``.
 * All randomness comes from ``generator``: seed torch (inside ``torch.random.fork_rng``)
   and the env (``env.set_seed``) from draws of it, so equal generators give equal results.
+* Devices: the env decides where its tensors live (``env.device``). A learner may train on
+  another one (``PPOConfig.device``: the networks, the collector's policy and the loss there;
+  batches cross over once per update) and hands the policy back on the env's device.
 * The returned policy maps ``"observation" -> "action"`` on any batch, samples when the
   exploration type is RANDOM and is deterministic under
   ``set_exploration_type(ExplorationType.DETERMINISTIC)`` (evaluation).
@@ -39,6 +42,7 @@ Conventions every learner follows:
 
 from __future__ import annotations
 
+import copy
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -46,10 +50,14 @@ from typing import Any, Callable, Iterator, Protocol, runtime_checkable
 
 import torch
 from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
 __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
-           "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads"]
+           "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
+           "seeded_env",
+           "resolve_device", "DEVICES",
+           "env_device", "same_device", "on_device", "make_collector"]
 
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
@@ -153,7 +161,7 @@ def draw_seed(generator: torch.Generator) -> int:
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``torch.set_num_threads(n)`` and restore the old value (``n <= 0``:
     leave it). Small batched MLPs are fastest on one thread; on a busy 2-core machine two
-    threads can be 40x slower (thread hand-off), see ``TORCHRL_NOTES.md``."""
+    threads can be 40x slower (thread hand-off)."""
     old = torch.get_num_threads()
     if n > 0:
         torch.set_num_threads(n)
@@ -161,6 +169,82 @@ def torch_threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(old)
+
+
+DEVICES = ("auto", "cpu", "cuda")
+"""the values of a learner's ``device`` setting (``"cuda:K"`` picks one GPU)"""
+
+
+def resolve_device(name: str, where: str = "[train] device") -> torch.device:
+    """The torch device a learner's ``device`` setting names: ``"auto"`` is CUDA where
+    ``torch.cuda.is_available()``, else the CPU.
+
+    :raises ConfigError: for another name, or for CUDA on a machine without it (naming
+        ``where``).
+    """
+    from .config import ConfigError
+
+    if not isinstance(name, str) or not (name in DEVICES or name.startswith("cuda:")):
+        raise ConfigError(f"{where}: must be one of {list(DEVICES)} (or 'cuda:K'), got {name!r}")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ConfigError(f"{where}: {name!r} asked for, but torch finds no CUDA device here; "
+                          f"use 'cpu' or 'auto'")
+    device = torch.device(name)
+    # indexed, so that the collector sees the policy already on its device and does not copy it
+    return device if device.index is not None else torch.device("cuda", torch.cuda.current_device())
+
+
+@contextmanager
+def seeded_torch(generator: torch.Generator, num_threads: int = 0,
+                 device: torch.device | str = "cpu") -> Iterator[None]:
+    """Run the block with torch's global RNG seeded from ``generator`` inside ``fork_rng`` (the
+    caller's RNG state, and that of ``device`` when it is a GPU, is restored afterwards) and
+    ``torch_threads(num_threads)``: the learner convention of the module docstring."""
+    dev = torch.device(device)
+    devices = [dev] if dev.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices), torch_threads(num_threads):
+        torch.manual_seed(draw_seed(generator))
+        yield
+
+
+def seeded_env(make_env: MakeEnv, num_envs: int, generator: torch.Generator) -> EnvBase:
+    """``make_env(num_envs)`` seeded with a draw of ``generator``."""
+    env = make_env(num_envs)
+    env.set_seed(draw_seed(generator))
+    return env
+
+
+def env_device(env: EnvBase) -> torch.device:
+    """The device of ``env``'s tensors (the CPU for an env that declares none)."""
+    return torch.device(env.device) if env.device is not None else torch.device("cpu")
+
+
+def on_device(module: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``module`` itself when its parameters and buffers are on ``device``, else a copy there
+    (e.g. the policy a GPU learner trains, for an evaluation on a CPU env)."""
+    if all(same_device(t.device, device) for t in [*module.parameters(), *module.buffers()]):
+        return module
+    return copy.deepcopy(module).to(device)
+
+
+def make_collector(env: EnvBase, policy: TensorDictModule, device: torch.device,
+                   **kwargs: Any) -> Collector:
+    """A ``Collector`` whose policy runs on ``device`` and whose env and batches stay on the
+    env's own device (the learner moves a batch to ``device`` for the update)."""
+    home = env_device(env)
+    if not same_device(home, device):    # on one device the collector needs no casts
+        kwargs.update(policy_device=device, env_device=home, storing_device=home)
+    return Collector(env, policy, auto_register_policy_transforms=False, **kwargs)
+
+
+def same_device(a: torch.device | str, b: torch.device | str) -> bool:
+    """Whether two device names mean the same device (``"cuda"`` is ``"cuda:0"``)."""
+    a, b = torch.device(a), torch.device(b)
+    return a.type == b.type and (a.index or 0) == (b.index or 0)
 
 
 def save_policy(policy: torch.nn.Module, path: str | os.PathLike) -> None:
