@@ -14,38 +14,27 @@ run's env steps.
 
 Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process. They
 are forked where the platform can (:func:`start_method`): a spawned worker imports torch,
-torchrl and autospec again before its first edge, which took 5.5-6.4 s of every run's wall
-time on the 2-core machine (2 workers; a forked pool is ready in well under a second).
+torchrl and autospec again before its first edge, seconds that a forked pool does not pay.
+Workers die with the process that started them (:func:`autospec.procs.end_with_parent`).
 """
 
 from __future__ import annotations
 
 import copy
 import multiprocessing as mp
-import os
 import sys
-import threading
-import time
 from multiprocessing.pool import AsyncResult
 from typing import Any, Callable
 
 import torch
 
+from autospec.procs import end_with_parent, parent_token
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
 __all__ = ["EdgePool", "start_method"]
 
 _WORKER: dict[str, Any] = {}
-
-
-def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
-    """End this worker when the process that started it is gone (a killed search must not
-    leave workers computing edges nobody will ask for)."""
-    while True:
-        time.sleep(every_s)
-        if os.getppid() != parent:
-            os._exit(1)
 
 
 def start_method() -> str:
@@ -61,8 +50,8 @@ def start_method() -> str:
 
 
 def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
-                 parent: int) -> None:
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+                 parent: tuple[int, bool]) -> None:
+    end_with_parent(parent)
     torch.set_num_threads(1)
     _WORKER["world"] = world_factory()
     _WORKER["learner"] = learner
@@ -93,7 +82,7 @@ class EdgePool:
             learner = copy.copy(learner)
             learner.config = config.replace(progress_bar=False)
         self._pool = mp.get_context(start_method()).Pool(workers, _init_worker,
-                                                  (world_factory, learner, os.getpid()))
+                                                  (world_factory, learner, parent_token()))
         self._jobs: dict[str, AsyncResult] = {}
 
     def submit(self, task: Any, key: str, budget: int, eval_episodes: int,
