@@ -5,8 +5,9 @@ horizon, the learner (class and configuration), the run seed and — with warm s
 edge whose policy its learner starts from. Two edges with the same
 definition — in two passes of the search, in two refinement candidates, or before and after
 a crash — are learned once. The disk copy of the cache is the search's checkpoint: every
-learned edge is written (policy ``state_dict`` + JSON metadata, atomically) as soon as it is
-learned, and a resumed run finds it there.
+learned edge is written (policy ``state_dict`` + JSON metadata with the weights' SHA-256,
+atomically) as soon as it is learned, and a resumed run finds it there. A checkpoint that
+does not hold up on reload (:meth:`EdgeCache.checkpoint_problem`) is learned again.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from torchrl.envs.utils import ExplorationType
 from autospec.envs.edge_task import EdgeReward, make_edge_env
 from autospec.envs.geodesic import geodesic_field
 from autospec.envs.samplers import StartSampler
-from autospec.io import atomic_torch_save, atomic_write_json, read_json
+from autospec.fingerprint import NOT_IDENTITY
+from autospec.io import atomic_torch_save, atomic_write_json, file_sha256, read_json
 from autospec.specs import Region
 from autospec.trainers.evaluate import EvalResult, FixedModePolicy, evaluate, evaluate_best_mode
 from autospec.trainers.protocol import EdgeLearner, draw_seed, env_dims
@@ -36,11 +38,8 @@ from autospec.world import World, sampler_fingerprint
 if TYPE_CHECKING:
     from autospec.pool import EdgePool
 
-__all__ = ["EdgeTask", "WarmStart", "EdgeOutcome", "EdgeCache", "learner_fingerprint", "learn_task",
-           "edge_generator"]
-
-
-_NOT_IDENTITY = {"progress_bar", "num_threads"}
+__all__ = ["EdgeTask", "WarmStart", "EdgeOutcome", "EdgeCache", "CheckpointError",
+           "learner_fingerprint", "learn_task", "edge_generator"]
 
 
 def learner_fingerprint(learner: EdgeLearner) -> str:
@@ -48,7 +47,7 @@ def learner_fingerprint(learner: EdgeLearner) -> str:
     cfg = getattr(learner, "config", None)
     cfg_d = cfg.to_dict() if hasattr(cfg, "to_dict") else repr(cfg)
     if isinstance(cfg_d, dict):  # display and threading do not change what is learned
-        cfg_d = {k: v for k, v in cfg_d.items() if k not in _NOT_IDENTITY}
+        cfg_d = {k: v for k, v in cfg_d.items() if k not in NOT_IDENTITY}
     return json.dumps({"learner": type(learner).__name__, "config": cfg_d}, sort_keys=True,
                       default=str)
 
@@ -121,7 +120,7 @@ class EdgeOutcome:
     deterministic: bool = True
     """whether the edge acts with its mean action (else it samples; see evaluate_best_mode)"""
     prior_eval_steps: int = 0
-    """for a reloaded edge: env steps of the evaluation it was saved with"""
+    """for a reloaded edge: env steps of the evaluation it was saved with (every mode tried)"""
     dims: tuple[int, int] = (0, 0)
     """(observation, action) dimensions of the policy's env, to rebuild it from weights"""
 
@@ -232,21 +231,37 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
                        deterministic=deterministic, dims=dims)
 
 
+class CheckpointError(ValueError):
+    """An edge checkpoint that cannot be trusted: which file, and what is wrong with it."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path, self.reason = path, reason
+
+
 class EdgeCache:
     """Learns edge tasks on demand; remembers them in memory and (optionally) on disk."""
 
     def __init__(self, world: World, learner: EdgeLearner, *, seed: int, budget: int,
                  eval_episodes: int, directory: Path | None = None,
                  on_learned: Callable[[EdgeOutcome], None] | None = None,
-                 pool: "EdgePool | None" = None) -> None:
+                 pool: "EdgePool | None" = None,
+                 log: Callable[[str], None] = print) -> None:
         self.world, self.learner, self.seed = world, learner, seed
         self.pool = pool
         self.budget, self.eval_episodes = budget, eval_episodes
         self.directory = directory
         self.on_learned = on_learned
+        self.log = log
+        """where a checkpoint that does not hold up on reload is reported (one line each)"""
         self._memory: dict[str, EdgeOutcome] = {}
         self.env_steps = 0
-        """every env step simulated by this cache (training and evaluation)"""
+        """env steps of every edge this cache holds: training and evaluation, a reloaded edge
+        counted at what it cost when it was learned"""
+        self.reload_eval_steps = 0
+        """env steps spent re-evaluating reloaded checkpoints (not in ``env_steps``)"""
+        self.retrained: list[dict[str, str]] = []
+        """``{"file", "reason"}`` of every checkpoint that was found broken and learned again"""
 
     def _paths(self, key: str) -> tuple[Path, Path]:
         assert self.directory is not None
@@ -282,8 +297,8 @@ class EdgeCache:
                                      self.eval_episodes)
             self.env_steps += outcome.train_steps + outcome.eval_steps
             self._save(outcome)
-        else:  # a resumed run counts what the edge cost when it was learned, too
-            self.env_steps += outcome.train_steps + outcome.prior_eval_steps + outcome.eval_steps
+        else:
+            self.env_steps += outcome.train_steps + outcome.prior_eval_steps
         self._memory[key] = outcome
         if self.on_learned is not None:
             self.on_learned(outcome)
@@ -300,21 +315,78 @@ class EdgeCache:
         atomic_torch_save(policy_path, outcome.policy.state_dict())
         atomic_write_json(meta_path, {  # written last: its presence marks a complete entry
             "key": outcome.key, "obs_dim": obs_dim, "action_dim": action_dim,
+            "sha256": file_sha256(policy_path),
             "train_steps": outcome.train_steps, "train_wall_s": outcome.train_wall_s,
             "curve": outcome.curve, "evaluation": outcome.evaluation.summary(),
+            "eval_steps": outcome.eval_steps,
             "deterministic": outcome.deterministic, "info": outcome.info})
 
-    def _load(self, key: str, make_env: Callable[[int], EnvBase]) -> EdgeOutcome | None:
+    def read_checkpoint(self, key: str) -> tuple[dict[str, Any], TensorDictModule]:
+        """``key``'s checkpoint: its meta.json and its policy, rebuilt from policy.pt.
+
+        :raises CheckpointError: meta.json does not parse or lacks a field; policy.pt is
+            missing, does not match its SHA-256 in meta.json, cannot be read as weights, holds
+            non-finite values or does not fit the policy.
+        """
         policy_path, meta_path = self._paths(key)
-        if not (meta_path.exists() and policy_path.exists()):
+        try:
+            meta = read_json(meta_path)
+            dims = (int(meta["obs_dim"]), int(meta["action_dim"]))
+            [float(x) for x in meta["evaluation"]["success_ci95"]]
+            int(meta["train_steps"]), float(meta["train_wall_s"]), list(meta["curve"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise CheckpointError(meta_path, f"not a checkpoint record "
+                                             f"({type(e).__name__}: {e})") from None
+        if not policy_path.exists():
+            raise CheckpointError(policy_path, "missing beside its meta.json")
+        if "sha256" in meta and file_sha256(policy_path) != meta["sha256"]:
+            raise CheckpointError(policy_path, "its SHA-256 does not match the one in meta.json")
+        try:
+            state = torch.load(policy_path, weights_only=True)
+        except Exception as e:  # noqa: BLE001 - truncated, garbage, or not plain weights
+            raise CheckpointError(policy_path, f"cannot be read as weights "
+                                               f"({type(e).__name__})") from None
+        if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor)
+                                                  for v in state.values()):
+            raise CheckpointError(policy_path, "does not hold a state dict of tensors")
+        if not all(bool(torch.isfinite(v).all()) for v in state.values()
+                   if v.is_floating_point()):
+            raise CheckpointError(policy_path, "holds non-finite weights")
+        policy = self.learner.build_policy(*dims)
+        try:
+            policy.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError) as e:
+            first = str(e).strip().splitlines()[0][:200] if str(e).strip() else ""
+            raise CheckpointError(policy_path, f"does not fit the policy ({first})") from None
+        return meta, policy
+
+    def _retrain(self, path: Path, reason: str) -> None:
+        self.retrained.append({"file": str(path), "reason": reason})
+        self.log(f"checkpoint {path}: {reason}; learning the edge again")
+
+    def _load(self, key: str, make_env: Callable[[int], EnvBase]) -> EdgeOutcome | None:
+        """The reloaded, re-evaluated checkpoint of ``key``; None when there is none (a
+        policy.pt without meta.json is a save cut short) or it does not hold up (logged)."""
+        policy_path, meta_path = self._paths(key)
+        if not meta_path.exists():
             return None
-        meta = read_json(meta_path)
-        policy = self.learner.build_policy(meta["obs_dim"], meta["action_dim"])
-        policy.load_state_dict(torch.load(policy_path, weights_only=True))
+        try:
+            meta, policy = self.read_checkpoint(key)
+        except CheckpointError as e:
+            self._retrain(e.path, e.reason)
+            return None
         ev, deterministic, eval_steps = evaluate_best_mode(
             policy, make_env, self.eval_episodes, generator=edge_generator(key, "eval"))
-        return EdgeOutcome(key, policy, ev, meta["train_steps"], meta["train_wall_s"],
-                           meta["curve"], eval_steps, reloaded=True, info=meta.get("info", {}),
-                           deterministic=deterministic,
-                           prior_eval_steps=int(meta["evaluation"].get("env_steps", 0)),
-                           dims=(meta["obs_dim"], meta["action_dim"]))
+        self.reload_eval_steps += eval_steps
+        lo, hi = (float(x) for x in meta["evaluation"]["success_ci95"])
+        if ev.ci[1] < lo or ev.ci[0] > hi:  # the two 95% intervals do not even overlap
+            self._retrain(policy_path, f"re-evaluates to p={ev.p:.3f} [{ev.ci[0]:.2f}, "
+                                       f"{ev.ci[1]:.2f}], far outside its saved interval "
+                                       f"[{lo:.2f}, {hi:.2f}]")
+            return None
+        return EdgeOutcome(key, policy, ev, int(meta["train_steps"]),
+                           float(meta["train_wall_s"]), meta["curve"], eval_steps, reloaded=True,
+                           info=meta.get("info", {}), deterministic=deterministic,
+                           prior_eval_steps=int(meta.get("eval_steps",
+                                                         meta["evaluation"].get("env_steps", 0))),
+                           dims=(int(meta["obs_dim"]), int(meta["action_dim"])))
