@@ -41,7 +41,7 @@ def _load(args: argparse.Namespace, command: str):
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from autospec.report import print_summary
-    from autospec.run import RunExistsError
+    from autospec.run import RunExistsError, check_run_folder
     from autospec.tracking import make_tracker
 
     scenario = _load(args, "run")
@@ -61,6 +61,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")
     out = Path(args.out) if args.out else _default_out(scenario.name, args.seed, variant)
+    if args.baseline != "monolithic":
+        try:  # a refused run writes nothing, not even the tracker's files
+            check_run_folder(scenario, out, seed=args.seed, refine=refine, resume=args.resume)
+        except RunExistsError as e:
+            print(f"autospec run: {e}", file=sys.stderr)
+            return 2
     tracker = make_tracker(args.logger, out, f"{scenario.name}-{variant}-seed{args.seed}",
                            {"scenario": scenario.name, "seed": args.seed, "variant": variant,
                             "search": scenario.search.to_dict(),

@@ -2,13 +2,23 @@
 
 Everything lands in one folder ``DIR``:
 
-* ``result.json`` — the contract of ``ARCHITECTURE.md`` (plus a few extras);
+* ``run.json`` — what this run is, with its fingerprint (:mod:`autospec.fingerprint`): a
+  resume with a different fingerprint is refused (:class:`RunMismatchError`);
+* ``state.json`` — the run's totals over all its sessions (wall time, env steps, reload
+  re-evaluations), updated after every edge;
+* ``result.json`` — the run's result (``wall_time_s`` and ``env_steps`` cumulative over
+  resumes; a reloaded edge counts what it cost when it was learned, its re-evaluation goes to
+  ``reload_eval_steps``);
 * ``graph_original.json`` / ``graph_refined.json`` — the abstract graphs;
 * ``curves.json`` — per-edge training curves and the run's progress (env steps vs estimate);
 * ``edges/<key>/`` — one learned edge policy each (the checkpoint ``--resume`` continues from);
 * pictures (``*.png``) and logger output.
 
-Writes are atomic, so a run killed at any moment leaves every file either old or new.
+Writes are atomic, so a run killed at any moment leaves every file either old or new. A
+refused run writes nothing; run.json is written only once the set-up (world, graph, learner,
+search) has succeeded, so a run that fails there needs no ``--resume`` next time. While a
+run works in ``DIR`` it holds ``DIR/.lock`` (:func:`autospec.io.exclusive_lock`): a second
+process is refused (:class:`RunLockedError`).
 """
 
 from __future__ import annotations
@@ -23,18 +33,31 @@ from typing import Any, Callable
 import torch
 
 from autospec.composed import ComposedResult, evaluate_composed
-from autospec.io import atomic_write_json, read_json
+from autospec.fingerprint import fingerprint_diff, run_fingerprint
+from autospec.io import LockedError, atomic_write_json, exclusive_lock, read_json
 from autospec.scenario import Scenario
 from autospec.search import EdgeRecord, Search
 from autospec.specs.graph import AbstractGraph
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
 
-__all__ = ["RunOutcome", "run_scenario", "RunExistsError"]
+__all__ = ["RunOutcome", "run_scenario", "check_run_folder", "RunExistsError",
+           "RunMismatchError", "RunLockedError", "LOCK_FILE", "STATE_FILE"]
+
+LOCK_FILE = ".lock"
+STATE_FILE = "state.json"
 
 
 class RunExistsError(RuntimeError):
     """The output folder holds an earlier run and ``resume`` was not asked for."""
+
+
+class RunMismatchError(RunExistsError):
+    """``resume`` of a folder whose run has another fingerprint (scenario, config, version)."""
+
+
+class RunLockedError(RunExistsError):
+    """Another process is writing a run into the same folder right now."""
 
 
 @dataclass
@@ -71,6 +94,78 @@ def _soundness(search: Search, composed: ComposedResult | None) -> dict[str, Any
             "ok": bool(report.ok) and violations == 0}
 
 
+def _run_info(scenario: Scenario, config: Any, seed: int) -> dict[str, Any]:
+    return {"scenario": scenario.name, "seed": seed, "refine": config.refine,
+            "source": scenario.source, "formula": scenario.formula,
+            "search": config.to_dict(), "train": scenario.train.to_dict(),
+            "fingerprint": run_fingerprint(scenario, config, seed)}
+
+
+def check_run_folder(scenario: Scenario, out_dir: str | Path, *, seed: int = 0,
+                     refine: bool | None = None, resume: bool = False) -> None:
+    """Refuse, before anything is written, a run that :func:`run_scenario` would refuse.
+
+    :raises RunExistsError: ``out_dir`` holds a run and ``resume`` is off.
+    :raises RunMismatchError: ``resume`` of a run with another fingerprint; the message names
+        every key that differs (``search.edge_budget: 2000 -> 8000``).
+    """
+    config = _config(scenario, refine)
+    _check(Path(out_dir), _run_info(scenario, config, seed), resume)
+
+
+def _config(scenario: Scenario, refine: bool | None) -> Any:
+    return scenario.search if refine is None else dataclasses.replace(scenario.search,
+                                                                      refine=refine)
+
+
+def _check(out: Path, run_info: dict[str, Any], resume: bool) -> None:
+    path = out / "run.json"
+    if not path.exists():
+        return
+    if not resume:
+        raise RunExistsError(f"{out} already holds a run; pass --resume to continue it or choose "
+                             f"another --out")
+    try:
+        before = read_json(path)
+        if not isinstance(before, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as e:
+        raise RunMismatchError(f"{path} cannot be read ({type(e).__name__}: {e}); move the "
+                               f"folder away to start afresh") from None
+    if "fingerprint" in before:
+        diff = fingerprint_diff(before["fingerprint"], run_info["fingerprint"])
+    else:  # a run.json from before fingerprints
+        diff = [f"{k}: {before.get(k)!r} -> {run_info[k]!r}" for k in ("scenario", "seed", "refine")
+                if before.get(k) != run_info[k]]
+    if diff:
+        raise RunMismatchError(f"{out} holds a different run; it cannot be resumed as this one "
+                               f"({len(diff)} difference(s)): " + "; ".join(diff[:12])
+                               + (" ..." if len(diff) > 12 else ""))
+
+
+def _read_totals(out: Path, resume: bool, log: Callable[[str], None]) -> dict[str, Any]:
+    """The totals of the run's earlier sessions (zeros for a new run)."""
+    totals = {"sessions": 0, "wall_time_s": 0.0, "env_steps": 0, "reload_eval_steps": 0}
+    path = out / STATE_FILE
+    if not (resume and path.exists()):
+        return totals
+    try:
+        saved = read_json(path)
+        return {k: type(v)(saved[k]) for k, v in totals.items()}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        log(f"{path} cannot be read ({type(e).__name__}); the totals count from this session")
+        return totals
+
+
+def _finished(out: Path) -> dict[str, Any] | None:
+    try:
+        result = read_json(out / "result.json")
+        float(result["success_probability"])
+        return result
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = None,
                  out_dir: str | Path = "runs/run", resume: bool = False,
                  learner: EdgeLearner | None = None,
@@ -80,42 +175,52 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
 
     :param refine: AutoSpec (True) or plain DiRL (False); default: the scenario's setting.
     :param out_dir: the run folder; an existing run there needs ``resume=True``.
-    :param resume: continue from the edges already learned in ``out_dir``.
+    :param resume: continue from the edges already learned in ``out_dir`` (the same run:
+        :func:`check_run_folder`).
     :param learner: any :class:`~autospec.trainers.protocol.EdgeLearner` (default: PPO with
         the scenario's ``[train]`` settings).
     :param metrics: ``metrics(name, value, step)`` for an experiment tracker.
+    :raises RunExistsError: (or its subclasses) the folder cannot take this run.
     """
     out = Path(out_dir)
-    if (out / "run.json").exists() and not resume:
-        raise RunExistsError(f"{out} already holds a run; pass --resume to continue it or choose "
-                             f"another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    config = scenario.search if refine is None else dataclasses.replace(scenario.search,
-                                                                        refine=refine)
-    run_info = {"scenario": scenario.name, "seed": seed, "refine": config.refine,
-                "source": scenario.source, "formula": scenario.formula,
-                "search": config.to_dict(), "train": scenario.train.to_dict()}
-    if resume and (out / "run.json").exists():
-        before = read_json(out / "run.json")
-        if {k: before.get(k) for k in ("scenario", "seed", "refine")} != \
-                {k: run_info[k] for k in ("scenario", "seed", "refine")}:
-            raise RunExistsError(f"{out} holds a different run ({before.get('scenario')}, seed "
-                                 f"{before.get('seed')}, refine {before.get('refine')}); it "
-                                 f"cannot be resumed as this one")
-    atomic_write_json(out / "run.json", run_info)
+    config = _config(scenario, refine)
+    run_info = _run_info(scenario, config, seed)
+    _check(out, run_info, resume)
+    try:
+        with exclusive_lock(out / LOCK_FILE, f"run folder {out}"):
+            _check(out, run_info, resume)  # another process may have started it meanwhile
+            return _run_locked(scenario, config, run_info, seed, out, resume, learner, log,
+                               metrics)
+    except LockedError as e:
+        raise RunLockedError(f"{e}; wait for it or choose another --out") from None
 
+
+def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed: int, out: Path,
+                resume: bool, learner: EdgeLearner | None, log: Callable[[str], None],
+                metrics: Callable[[str, float, int], None] | None) -> RunOutcome:
     t0 = time.perf_counter()
     torch.manual_seed(seed)
     world = scenario.world()
     graph = scenario.graph
-    atomic_write_json(out / "graph_original.json", graph.to_dict())
     learner = learner if learner is not None else PPOLearner(scenario.train)
     progress: list[dict[str, Any]] = []
     search_ref: list[Search] = []
+    totals = _read_totals(out, resume, log)
+    totals["sessions"] += 1
+    previous = _finished(out) if resume else None
+
+    def save_totals() -> dict[str, Any]:
+        cache = search_ref[0].cache
+        now = {**totals, "wall_time_s": totals["wall_time_s"] + time.perf_counter() - t0,
+               "env_steps": cache.env_steps,
+               "reload_eval_steps": totals["reload_eval_steps"] + cache.reload_eval_steps}
+        atomic_write_json(out / STATE_FILE, now)
+        return now
 
     def on_edge(rec: EdgeRecord) -> None:
         s = search_ref[0]
-        progress.append({"env_steps": s.cache.env_steps, "wall_time_s": time.perf_counter() - t0,
+        now = save_totals()
+        progress.append({"env_steps": s.cache.env_steps, "wall_time_s": now["wall_time_s"],
                          "edge": [rec.source, rec.target], "p": rec.success_probability})
         if metrics is not None:
             step = s.cache.env_steps
@@ -128,8 +233,14 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
 
     search = Search(graph, world, learner, config, seed=seed, cache_dir=out / "edges", log=log,
                     on_edge=on_edge, world_factory=scenario.world)
+    search.cache.log = log
     search_ref.append(search)
-    log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}")
+    atomic_write_json(out / "run.json", run_info)  # the set-up holds: from here on, a run
+    atomic_write_json(out / "graph_original.json", graph.to_dict())
+    save_totals()
+    session = totals["sessions"]
+    log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}"
+        + (f" (session {session} of this run)" if session > 1 else ""))
     final = search.run()
     atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
 
@@ -142,15 +253,17 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         log(f"composed policy along {' -> '.join(final.path)}: success "
             f"{composed.success_probability:.3f} [{composed.success_ci95[0]:.2f}, "
             f"{composed.success_ci95[1]:.2f}] on the original specification")
+    now = save_totals()
     env_steps = search.cache.env_steps + (composed.env_steps if composed else 0)
-    wall = time.perf_counter() - t0
 
     soundness = _soundness(search, composed)
     result = {
         "scenario": scenario.name, "seed": seed, "refine": config.refine,
         "success_probability": composed.success_probability if composed else 0.0,
         "success_ci95": list(composed.success_ci95) if composed else [0.0, 0.0],
-        "env_steps": env_steps, "wall_time_s": wall,
+        "env_steps": env_steps, "wall_time_s": now["wall_time_s"],
+        "reload_eval_steps": now["reload_eval_steps"], "sessions": now["sessions"],
+        "retrained_checkpoints": list(search.cache.retrained),
         "path": list(final.path) if final.path else None,
         "path_probability_estimate": _path_probability(final.path, final.outcomes),
         "edges": [r.to_dict() for r in search.edge_records.values()],
@@ -159,7 +272,26 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         "final_evaluation": composed.summary() if composed else None,
         "search": config.to_dict(), "train": scenario.train.to_dict(),
     }
-    atomic_write_json(out / "result.json", result)
+    atomic_write_json(out / STATE_FILE, {**now, "env_steps": env_steps})
+    result = _keep_finished(out, previous, result, search.cache.retrained, log)
     if metrics is not None:
         metrics("final/success_probability", result["success_probability"], env_steps)
     return RunOutcome(result, out, final.graph, final.path, composed, search, progress)
+
+
+def _keep_finished(out: Path, previous: dict[str, Any] | None, result: dict[str, Any],
+                   retrained: list[dict[str, str]], log: Callable[[str], None]) -> dict[str, Any]:
+    """Write ``result`` unless it would silently change a finished one: a worse
+    re-evaluation of the same checkpoints keeps the finished result.json (logged); a result
+    changed by checkpoints learned again is written, and the change logged."""
+    before = None if previous is None else float(previous["success_probability"])
+    now = float(result["success_probability"])
+    if before is not None and now != before:
+        if not retrained and now < before:
+            log(f"{out / 'result.json'}: kept (success {before:.3f}); this resume re-evaluated "
+                f"the same checkpoints to {now:.3f}")
+            return previous
+        log(f"{out / 'result.json'}: success {before:.3f} -> {now:.3f} after learning "
+            f"{len(retrained)} broken checkpoint(s) again")
+    atomic_write_json(out / "result.json", result)
+    return result
