@@ -51,6 +51,12 @@ Faults and resume.
   ``interrupted``. Without ``resume`` an ``OUT`` that holds a sweep is refused
   (:class:`SweepExistsError`). A lock file (``OUT/.sweep.lock``, ``flock``) keeps two sweeps from
   writing the same ``OUT`` at once.
+* ``sweep.json`` holds each scenario's fingerprint (:func:`autospec.fingerprint.
+  scenario_fingerprint`); a resume whose scenario differs is refused, naming the keys.
+* Trial workers die with the driver, on ``SIGKILL`` too (:mod:`autospec.procs`), and every
+  attempt holds its trial folder's lock (``.lock``, as :func:`autospec.run.run_scenario`
+  does): an attempt that finds the folder locked waits :data:`TRIAL_LOCK_WAIT_S` and then
+  fails (and is retried) with a message naming the holder.
 
 Test hook. The environment variable ``AUTOSPEC_SWEEP_FAULT`` (:data:`FAULT_ENV`), read by the
 driver when the sweep starts, injects faults: comma-separated ``MODE:TRIAL[@N[+N...]]`` where
@@ -76,9 +82,10 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Protocol, Self
+from typing import Any, Protocol
 
-from autospec.io import atomic_write_json, atomic_write_text, read_json
+from autospec.io import LockedError, atomic_write_json, atomic_write_text, exclusive_lock, read_json
+from autospec.procs import end_with_parent, parent_token
 
 __all__ = [
     "VARIANTS", "BACKENDS", "FAULT_ENV", "FAULT_EXIT_CODE", "TRIAL_COLUMNS", "SUMMARY_COLUMNS",
@@ -103,6 +110,8 @@ FAULT_EXIT_CODE = 17
 
 STATE_FILE = "sweep.json"
 LOCK_FILE = ".sweep.lock"
+TRIAL_LOCK_WAIT_S = 10.0
+"""seconds an attempt waits for its trial folder's lock (a dying attempt lets go at once)"""
 STATE_VERSION = 1
 
 TRIAL_COLUMNS: tuple[str, ...] = (
@@ -318,10 +327,12 @@ def _preload() -> None:
     import autospec.run  # noqa: F401
 
 
-def _init_worker() -> None:
-    """Process-pool initializer: one torch thread per worker (the pool supplies parallelism),
-    and the imports done before the first trial arrives."""
+def _init_worker(parent: tuple[int, bool]) -> None:
+    """Process-pool initializer: die with the driver, one torch thread per worker (the pool
+    supplies parallelism), and the imports done before the first trial arrives."""
     import logging
+
+    end_with_parent(parent)
 
     import torch
 
@@ -346,44 +357,56 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
     base = {"worker": _worker_name()}
     try:
         _preload()
+        from autospec.run import LOCK_FILE as RUN_LOCK
+
         t0 = time.perf_counter()
-        done = finished_result(run_dir, task.scenario.name, task.variant, task.seed)
-        if done is not None:
-            return {**base, "ok": True, "reused": True, "summary": _result_summary(done),
-                    "trial_wall_s": time.perf_counter() - t0}
-        if task.fault == "exit":
-            os._exit(FAULT_EXIT_CODE)
-        if task.fault == "raise":
-            raise InjectedFault(f"injected fault ({FAULT_ENV}) in attempt {task.attempt}")
-        scenario = task.scenario.load(seed=task.seed)
-        if task.search_workers > 1:
-            scenario = replace(scenario, search=replace(scenario.search,
-                                                        workers=task.search_workers))
-        resume = (run_dir / "run.json").exists()
-        run_dir.mkdir(parents=True, exist_ok=True)
-        log_file = run_dir / "log.txt"
-
-        def log(message: str) -> None:
-            with open(log_file, "a") as f:
-                f.write(message.rstrip("\n") + "\n")
-
-        log(f"== attempt {task.attempt} on {base['worker']}"
-            f"{' (resuming this folder)' if resume else ''} ==")
-        if task.variant == "monolithic":
-            from autospec.baseline import run_monolithic
-
-            result = run_monolithic(scenario, seed=task.seed, out_dir=run_dir, resume=resume,
-                                    log=log)
-        else:
-            from autospec.run import run_scenario
-
-            result = run_scenario(scenario, seed=task.seed, refine=task.variant == "autospec",
-                                  out_dir=run_dir, resume=resume, log=log).result
-        return {**base, "ok": True, "reused": False, "summary": _result_summary(result),
-                "trial_wall_s": time.perf_counter() - t0}
+        with exclusive_lock(run_dir / RUN_LOCK, f"trial folder {run_dir}",
+                            wait_s=TRIAL_LOCK_WAIT_S):
+            return _execute_locked(task, run_dir, base, t0)
     except Exception as e:  # noqa: BLE001 - every error of a trial is data, not a crash
+        if isinstance(e, LockedError):
+            e = LockedError(f"{e}: another attempt is still writing it", e.holder)
         return {**base, "ok": False, "error": f"{type(e).__name__}: {e}",
                 "traceback": traceback.format_exc(), "trial_wall_s": time.perf_counter() - t0}
+
+
+def _execute_locked(task: TrialTask, run_dir: Path, base: dict[str, Any],
+                    t0: float) -> dict[str, Any]:
+    """:func:`execute_trial`'s work, with the trial folder locked."""
+    done = finished_result(run_dir, task.scenario.name, task.variant, task.seed)
+    if done is not None:
+        return {**base, "ok": True, "reused": True, "summary": _result_summary(done),
+                "trial_wall_s": time.perf_counter() - t0}
+    if task.fault == "exit":
+        os._exit(FAULT_EXIT_CODE)
+    if task.fault == "raise":
+        raise InjectedFault(f"injected fault ({FAULT_ENV}) in attempt {task.attempt}")
+    scenario = task.scenario.load(seed=task.seed)
+    if task.search_workers > 1:
+        scenario = replace(scenario, search=replace(scenario.search,
+                                                    workers=task.search_workers))
+    resume = (run_dir / "run.json").exists()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    log_file = run_dir / "log.txt"
+
+    def log(message: str) -> None:
+        with open(log_file, "a") as f:
+            f.write(message.rstrip("\n") + "\n")
+
+    log(f"== attempt {task.attempt} on {base['worker']}"
+        f"{' (resuming this folder)' if resume else ''} ==")
+    if task.variant == "monolithic":
+        from autospec.baseline import run_monolithic
+
+        result = run_monolithic(scenario, seed=task.seed, out_dir=run_dir, resume=resume,
+                                log=log)
+    else:
+        from autospec.run import run_scenario
+
+        result = run_scenario(scenario, seed=task.seed, refine=task.variant == "autospec",
+                              out_dir=run_dir, resume=resume, log=log).result
+    return {**base, "ok": True, "reused": False, "summary": _result_summary(result),
+            "trial_wall_s": time.perf_counter() - t0}
 
 
 def _ray_execute_trial(task: TrialTask) -> dict[str, Any]:
@@ -587,7 +610,8 @@ class _PoolBackend:
 
             self._pool = ProcessPoolExecutor(max_workers=self.capacity,
                                              mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_init_worker)
+                                             initializer=_init_worker,
+                                             initargs=(parent_token(),))
         return self._pool
 
     def submit(self, key: str, task: TrialTask) -> None:
@@ -716,37 +740,16 @@ def available_cpus() -> int:
 
 
 # ------------------------------------------------------------------------------------ state
-class _Lock:
-    """An exclusive ``flock`` on ``OUT/.sweep.lock`` (released when the process dies)."""
-
-    def __init__(self, out: Path) -> None:
-        self._path = out / LOCK_FILE
-        self._f: Any = None
-
-    def __enter__(self) -> Self:
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no lock
-            return self
-        self._f = open(self._path, "a+")
-        try:
-            fcntl.flock(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self._f.seek(0)
-            holder = self._f.read().strip()
-            self._f.close()
-            raise SweepLockedError(f"another sweep is writing to {self._path.parent} "
-                                   f"({holder or 'unknown process'}); wait for it or use "
-                                   f"another --out") from None
-        self._f.seek(0)
-        self._f.truncate()
-        self._f.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
-        self._f.flush()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._f is not None:
-            self._f.close()
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """The sweep's exclusive lock on ``OUT/.sweep.lock`` (released when the process dies)."""
+    try:
+        with exclusive_lock(out / LOCK_FILE, f"sweep folder {out}"):
+            yield
+    except LockedError as e:
+        holder = e.holder or "unknown process"
+        raise SweepLockedError(f"another sweep is writing to {out} ({holder}); wait for it or "
+                               f"use another --out") from None
 
 
 @dataclass
@@ -820,7 +823,8 @@ def _open_state(out: Path, refs: Sequence[ScenarioRef], variants: Sequence[str],
             for d in old.get("trials", []):
                 rec = TrialRecord.from_dict(d)
                 records[rec.id] = rec
-            data.update({k: old[k] for k in ("created", "sessions", "warnings") if k in old})
+            data.update({k: old[k] for k in ("created", "sessions", "warnings", "fingerprints")
+                         if k in old})
         except (ValueError, KeyError, TypeError) as e:
             raise SweepError(f"{state_path} cannot be read as a sweep state ({e}); move it "
                              f"away to start the sweep afresh (finished trials are kept)") from None
@@ -848,6 +852,26 @@ def _open_state(out: Path, refs: Sequence[ScenarioRef], variants: Sequence[str],
             log(f"{rec.id}: marked done but has no valid result.json; running it again")
         rec.status = "pending"
     return state
+
+
+def _check_fingerprints(state: _State, refs: Sequence[ScenarioRef]) -> None:
+    """Refuse a resume whose scenarios differ from the ones the sweep ran; record the
+    fingerprints of new ones."""
+    from autospec.fingerprint import fingerprint_diff, scenario_fingerprint
+
+    saved = state.data.setdefault("fingerprints", {})
+    problems = []
+    for ref in refs:
+        now = scenario_fingerprint(ref.load(seed=0))
+        if ref.name in saved:
+            diff = fingerprint_diff(saved[ref.name], now)
+            if diff:
+                problems.append(f"scenario {ref.name} ({ref.source}): " + "; ".join(diff[:12]))
+        else:
+            saved[ref.name] = now
+    if problems:
+        raise SweepError(f"{state.out} holds a sweep of other scenarios; it cannot be resumed "
+                         f"with these: " + " | ".join(problems))
 
 
 # -------------------------------------------------------------------------------- the sweep
@@ -907,13 +931,14 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    with _Lock(out):
+    with _locked(out):
         session = {"started": _now(), "ended": None, "backend": backend, "address": address,
                    "workers": workers, "resume": resume, "retries": retries,
                    "seeds": seed_list, "variants": variant_list,
                    "scenarios": [{"name": r.name, "source": r.source} for r in refs],
                    "stopped": None}
         state = _open_state(out, refs, variant_list, seed_list, resume, session, log)
+        _check_fingerprints(state, refs)
         todo = [r for r in state.records.values()
                 if r.status == "pending" and r.scenario in by_name
                 and r.variant in variant_list and r.seed in seed_list]

@@ -23,37 +23,7 @@ from autospec.specs import SpecError
 from autospec.sweep import (FAULT_ENV, FAULT_EXIT_CODE, SweepError, SweepExistsError,
                             parse_faults, parse_seeds, parse_variants, run_sweep)
 
-TINY = """\
-name = "tiny"
-description = "one edge of DiRL's 9 rooms, tiny budgets (sweep tests)"
-
-[env]
-kind = "rooms"
-layout = "nine_rooms"
-start = "R00"
-edge_horizon = 20
-task_horizon = 40
-
-[regions]
-R00 = { centre = [0, 0] }
-R10 = { centre = [1, 0] }
-
-[spec]
-formula = "achieve R10"
-
-[search]
-edge_budget = 4096
-eval_episodes = 64
-final_episodes = 64
-max_refinements = 0
-
-[train]
-preset = "fast"
-num_envs = 64
-frames_per_batch = 1024
-minibatch_size = 512
-num_epochs = 2
-"""
+TINY = (Path(__file__).parent / "data" / "tiny.toml").read_text()
 
 
 @pytest.fixture
