@@ -228,3 +228,26 @@ def test_a_finished_run_writes_no_private_files(finished: Path) -> None:
     private = [p for p in (finished / "run").rglob("*")
                if p.is_file() and not stat.S_IMODE(p.stat().st_mode) & 0o044]
     assert private == []
+
+
+# ---------------------------------------------------------------------------------- locks
+def test_a_run_folder_another_process_writes_is_refused(run_copy: Path) -> None:
+    import subprocess
+    import sys
+
+    from autospec.run import RunLockedError
+
+    lock = run_copy / "run" / ".lock"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a+'); "
+         "fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(120)", str(lock)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        before = snapshot(run_copy / "run")
+        with pytest.raises(RunLockedError, match="is locked by another process"):
+            resume(run_copy / "run")
+        assert snapshot(run_copy / "run") == before
+    finally:
+        holder.kill()
+        holder.wait()
