@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from autospec.pool import EdgePool
 
 __all__ = ["EdgeTask", "WarmStart", "EdgeOutcome", "EdgeCache", "CheckpointError",
-           "learner_fingerprint", "learn_task", "edge_generator"]
+           "learner_fingerprint", "learn_task", "learn_payload", "edge_generator"]
 
 
 def learner_fingerprint(learner: EdgeLearner) -> str:
@@ -231,6 +231,13 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
                        deterministic=deterministic, dims=dims)
 
 
+def learn_payload(world: World, learner: EdgeLearner, task: EdgeTask, key: str, budget: int,
+                  eval_episodes: int) -> dict[str, Any]:
+    """:func:`learn_task` as plain data (:meth:`EdgeOutcome.to_payload`): what a pool worker
+    sends back."""
+    return learn_task(world, learner, task, key, budget, eval_episodes).to_payload()
+
+
 class CheckpointError(ValueError):
     """An edge checkpoint that cannot be trusted: which file, and what is wrong with it."""
 
@@ -277,8 +284,8 @@ class EdgeCache:
             key = task.key(self.learner, self.seed)
             if key in self._memory or key in self.pool or self._on_disk(key):
                 continue
-            if not self.pool.submit(task, key, self.budget, self.eval_episodes,
-                                    speculative=speculative):
+            if not self.pool.submit(key, learn_payload, task, key, self.budget,
+                                    self.eval_episodes, speculative=speculative):
                 return
 
     def get(self, task: EdgeTask) -> EdgeOutcome:

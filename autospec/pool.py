@@ -12,6 +12,9 @@ the same single torch thread), and the search consumes outcomes in its own order
 ahead for an edge the search never asks for costs wall time only: it is not counted in the
 run's env steps.
 
+The pool knows nothing of edges: :meth:`EdgePool.submit` takes the function a worker runs
+(``learn(world, learner, *args)``, e.g. :func:`autospec.edges.learn_payload`).
+
 Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process. They
 are forked where the platform can (:func:`start_method`): a spawned worker imports torch,
 torchrl and autospec again before its first edge, seconds that a forked pool does not pay.
@@ -28,7 +31,7 @@ from typing import Any, Callable
 
 import torch
 
-from autospec.procs import end_with_parent, parent_token
+from autospec.procs import init_worker, parent_token
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
@@ -51,17 +54,13 @@ def start_method() -> str:
 
 def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
                  parent: tuple[int, bool]) -> None:
-    end_with_parent(parent)
-    torch.set_num_threads(1)
+    init_worker(parent)
     _WORKER["world"] = world_factory()
     _WORKER["learner"] = learner
 
 
-def _learn_in_worker(task: Any, key: str, budget: int, eval_episodes: int) -> dict[str, Any]:
-    from autospec.edges import learn_task
-
-    return learn_task(_WORKER["world"], _WORKER["learner"], task, key, budget,
-                      eval_episodes).to_payload()
+def _run_in_worker(learn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    return learn(_WORKER["world"], _WORKER["learner"], *args)
 
 
 class EdgePool:
@@ -85,16 +84,17 @@ class EdgePool:
                                                   (world_factory, learner, parent_token()))
         self._jobs: dict[str, AsyncResult] = {}
 
-    def submit(self, task: Any, key: str, budget: int, eval_episodes: int,
-               *, speculative: bool = False) -> bool:
-        """Start learning ``task`` (unless it is already under way); a ``speculative`` task is
-        only started while a worker is free. Returns whether the task is (now) under way."""
+    def submit(self, key: str, learn: Callable[..., Any], *args: Any,
+               speculative: bool = False) -> bool:
+        """Start ``learn(world, learner, *args)`` in a worker as task ``key`` (unless it is
+        already under way); ``learn`` must pickle (a module-level function). A ``speculative``
+        task is only started while a worker is free. Returns whether the task is (now) under
+        way."""
         if key in self._jobs:
             return True
         if speculative and self.busy() >= self.workers:
             return False
-        self._jobs[key] = self._pool.apply_async(_learn_in_worker,
-                                                 (task, key, budget, eval_episodes))
+        self._jobs[key] = self._pool.apply_async(_run_in_worker, (learn, args))
         return True
 
     def busy(self) -> int:
@@ -104,8 +104,9 @@ class EdgePool:
     def __contains__(self, key: str) -> bool:
         return key in self._jobs
 
-    def take(self, key: str) -> dict[str, Any]:
-        """Wait for ``key``'s task and return its payload (a worker's error is raised here)."""
+    def take(self, key: str) -> Any:
+        """Wait for ``key``'s task and return what it returned (a worker's error is raised
+        here)."""
         return self._jobs.pop(key).get()
 
     def close(self) -> None:

@@ -1,13 +1,15 @@
 """Worker processes that end with the process that started them, however it ends.
 
 Both process pools (the search's :class:`~autospec.pool.EdgePool` and the sweep's trial
-workers) call :func:`end_with_parent` first thing in every worker. On Linux the kernel sends
+workers) call :func:`init_worker` first thing in every worker: it ends the worker with its
+parent (:func:`end_with_parent`) and gives it one torch thread. On Linux the kernel sends
 the worker ``SIGKILL`` when its parent dies (``prctl(PR_SET_PDEATHSIG)``), on ``SIGKILL`` of
 the parent too; elsewhere a daemon thread polls the parent's pid every second.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -15,7 +17,7 @@ import sys
 import threading
 import time
 
-__all__ = ["end_with_parent", "parent_token"]
+__all__ = ["init_worker", "end_with_parent", "parent_token"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -55,3 +57,18 @@ def end_with_parent(token: tuple[int, bool], every_s: float = 1.0) -> None:
         os._exit(1)
     if not armed:
         threading.Thread(target=_poll_parent, args=(parent, every_s), daemon=True).start()
+
+
+def init_worker(parent: tuple[int, bool]) -> None:
+    """What every pool worker does first: end with its parent (``parent``:
+    :func:`parent_token`), use one torch thread (the pool supplies the parallelism) and keep
+    torchrl's INFO lines, which would drown the progress, quiet."""
+    end_with_parent(parent)
+    import logging
+
+    import torch
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    torch.set_num_threads(1)
+    with contextlib.suppress(RuntimeError):  # already set, or work has started (a fork)
+        torch.set_num_interop_threads(1)
