@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from autospec import sweep
+from autospec.sweep import trial as sweep_trial
 from autospec.cli import main
 from autospec.io import read_json
 from autospec.sweep import run_sweep
@@ -91,7 +91,7 @@ def test_a_trial_folder_another_process_writes_is_refused_and_retried(
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
-        monkeypatch.setattr(sweep, "TRIAL_LOCK_WAIT_S", 0.5)
+        monkeypatch.setattr(sweep_trial, "TRIAL_LOCK_WAIT_S", 0.5)
         outcome = run_sweep([str(toml)], seeds="0", variants="dirl", backend="serial",
                             out_dir=out, resume=True, plots=False, log=lambda m: None)
         (trial,) = outcome.trials

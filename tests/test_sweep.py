@@ -18,6 +18,8 @@ from typing import Any
 import pytest
 
 from autospec import sweep
+from autospec.sweep import driver
+from autospec.sweep.backends import Completion
 from autospec.io import read_json
 from autospec.specs import SpecError
 from autospec.sweep import (FAULT_ENV, FAULT_EXIT_CODE, SweepError, SweepExistsError,
@@ -153,11 +155,11 @@ class FakeBackend:
         flight, self.flight = self.flight, []
         self.batches.append([k for k, _ in flight])
         if any(k in self.killers and t.attempt == 1 for k, t in flight):
-            return [sweep._Completion(k, None, "worker process died (test)", len(flight) > 1)
+            return [Completion(k, None, "worker process died (test)", len(flight) > 1)
                     for k, _ in flight]
         summary = {"success_probability": 0.5, "success_ci95": [0.4, 0.6], "env_steps": 10,
                    "wall_time_s": 0.1}
-        return [sweep._Completion(k, {"ok": True, "reused": False, "summary": summary,
+        return [Completion(k, {"ok": True, "reused": False, "summary": summary,
                                       "trial_wall_s": 0.1, "worker": "fake"})
                 for k, _ in flight]
 
@@ -168,7 +170,7 @@ class FakeBackend:
 def test_a_pool_death_is_pinned_on_its_trial_by_running_suspects_alone(
         tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake = FakeBackend({"tiny/autospec-seed1"})
-    monkeypatch.setattr(sweep, "_make_backend", lambda *a, **k: fake)
+    monkeypatch.setattr(driver, "make_backend", lambda *a, **k: fake)
     outcome = run_sweep([str(tiny)], seeds="0-2", backend="local", out_dir=tmp_path / "o",
                         plots=False, log=lambda m: None)
     trials = by_id(outcome)
