@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from autospec.io import read_json  # noqa: E402
+from autospec.result import RunResult  # noqa: E402
 from autospec.specs.graph import AbstractGraph  # noqa: E402
 
 if TYPE_CHECKING:
@@ -139,7 +140,7 @@ def compare_runs(dirs: list[Path], out: Path) -> list[Path]:
     for d in dirs:
         if not (d / "result.json").exists():
             raise FileNotFoundError(f"{d} has no result.json (is the run finished?)")
-        res = read_json(d / "result.json")
+        res = RunResult.load(d / "result.json")
         cur = read_json(d / "curves.json") if (d / "curves.json").exists() else {}
         runs.append((d, res, cur))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]

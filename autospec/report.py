@@ -2,40 +2,47 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+from autospec.result import RunResult
 
 __all__ = ["print_summary", "format_summary"]
 
 
-def format_summary(result: dict[str, Any], out: Path, figures: dict[str, Path] | None = None) -> str:
-    """A compact, human-readable account of ``result`` (the result.json dict)."""
-    lo, hi = result.get("success_ci95", [0.0, 0.0])
-    variant = result.get("variant") or ("AutoSpec" if result.get("refine") else "DiRL")
+def format_summary(result: RunResult | Mapping[str, Any], out: Path,
+                   figures: dict[str, Path] | None = None) -> str:
+    """A compact, human-readable account of ``result`` (a :class:`RunResult`, or the
+    result.json dict it reads from)."""
+    r = result if isinstance(result, RunResult) else RunResult.from_json(result)
+    lo, hi = r.success_ci95
+    variant = r.variant or ("AutoSpec" if r.refine else "DiRL")
     lines = [
-        f"== {result['scenario']} | {variant} | seed {result['seed']} ==",
-        f"end-to-end success (original spec): {result['success_probability']:.3f} "
-        f"[{lo:.2f}, {hi:.2f}]",
-        f"env steps: {result['env_steps']:,}   wall time: {result['wall_time_s']:.1f} s",
+        f"== {r.scenario} | {variant} | seed {r.seed} ==",
+        f"end-to-end success (original spec): {r.success_probability:.3f} [{lo:.2f}, {hi:.2f}]",
+        f"env steps: {r.env_steps:,}   wall time: {r.wall_time_s:.1f} s"
+        + (f" over {r.sessions} sessions (+{r.reload_eval_steps:,} steps re-evaluating "
+           f"reloaded edges)" if r.sessions > 1 else ""),
     ]
-    if result.get("path"):
-        lines.append(f"path: {' -> '.join(result['path'])}")
-    edges = result.get("edges", [])
-    if edges:
+    if r.path:
+        lines.append(f"path: {' -> '.join(r.path)}")
+    if r.edges:
         lines.append(f"{'edge':<28} {'p':>6} {'steps':>10}  status")
-        for e in edges:
+        for e in r.edges:
             name = f"{e['source']} -> {e['target']}"
             lines.append(f"{name:<28} {e['success_probability']:>6.3f} {e['env_steps']:>10,}  "
                          f"{e.get('status', '')}")
-    refs = result.get("refinements", [])
-    if refs:
+    if r.refinements:
         lines.append("refinements:")
-        for r in refs:
-            score = "declined" if r.get("score") is None else f"{r['score']:.3f}"
-            mark = "accepted" if r.get("accepted") else ""
-            lines.append(f"  {r['operator']:<5} on {'->'.join(r['edge'])}: {score} {mark}"
-                         + (f" ({r['reason']})" if r.get("reason") else ""))
-    s = result.get("soundness")
+        for a in r.refinements:
+            score = "declined" if a.get("score") is None else f"{a['score']:.3f}"
+            mark = "accepted" if a.get("accepted") else ""
+            lines.append(f"  {a['operator']:<5} on {'->'.join(a['edge'])}: {score} {mark}"
+                         + (f" ({a['reason']})" if a.get("reason") else ""))
+    for c in r.retrained_checkpoints:
+        lines.append(f"learned again: {c['file']} ({c['reason']})")
+    s = r.soundness
     if s:
         lines.append(f"soundness: {s['violations']} violation(s) in {s['checked_trajectories']} "
                      f"checked trajectories; containments "
@@ -46,5 +53,6 @@ def format_summary(result: dict[str, Any], out: Path, figures: dict[str, Path] |
     return "\n".join(lines)
 
 
-def print_summary(result: dict[str, Any], out: Path, figures: dict[str, Path] | None = None) -> None:
+def print_summary(result: RunResult | Mapping[str, Any], out: Path,
+                  figures: dict[str, Path] | None = None) -> None:
     print(format_summary(result, out, figures))

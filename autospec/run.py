@@ -6,9 +6,9 @@ Everything lands in one folder ``DIR``:
   resume with a different fingerprint is refused (:class:`RunMismatchError`);
 * ``state.json`` — the run's totals over all its sessions (wall time, env steps, reload
   re-evaluations), updated after every edge;
-* ``result.json`` — the run's result (``wall_time_s`` and ``env_steps`` cumulative over
-  resumes; a reloaded edge counts what it cost when it was learned, its re-evaluation goes to
-  ``reload_eval_steps``);
+* ``result.json`` — the run's :class:`~autospec.result.RunResult` (``wall_time_s`` and
+  ``env_steps`` cumulative over resumes; a reloaded edge counts what it cost when it was
+  learned, its re-evaluation goes to ``reload_eval_steps``);
 * ``graph_original.json`` / ``graph_refined.json`` — the abstract graphs;
 * ``curves.json`` — per-edge training curves and the run's progress (env steps vs estimate);
 * ``edges/<key>/`` — one learned edge policy each (the checkpoint ``--resume`` continues from);
@@ -35,6 +35,7 @@ import torch
 from autospec.composed import ComposedResult, evaluate_composed
 from autospec.fingerprint import fingerprint_diff, run_fingerprint
 from autospec.io import LockedError, atomic_write_json, exclusive_lock, read_json
+from autospec.result import ResultError, RunResult
 from autospec.scenario import Scenario
 from autospec.search import EdgeRecord, Search
 from autospec.specs.graph import AbstractGraph
@@ -64,7 +65,7 @@ class RunLockedError(RunExistsError):
 class RunOutcome:
     """What :func:`run_scenario` returns (``result`` is what result.json holds)."""
 
-    result: dict[str, Any]
+    result: RunResult
     out_dir: Path
     graph: AbstractGraph
     path: tuple[str, ...] | None
@@ -157,12 +158,10 @@ def _read_totals(out: Path, resume: bool, log: Callable[[str], None]) -> dict[st
         return totals
 
 
-def _finished(out: Path) -> dict[str, Any] | None:
+def _finished(out: Path) -> RunResult | None:
     try:
-        result = read_json(out / "result.json")
-        float(result["success_probability"])
-        return result
-    except (OSError, ValueError, KeyError, TypeError):
+        return RunResult.load(out / "result.json")
+    except (OSError, ResultError):
         return None
 
 
@@ -257,35 +256,34 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
     env_steps = search.cache.env_steps + (composed.env_steps if composed else 0)
 
     soundness = _soundness(search, composed)
-    result = {
-        "scenario": scenario.name, "seed": seed, "refine": config.refine,
-        "success_probability": composed.success_probability if composed else 0.0,
-        "success_ci95": list(composed.success_ci95) if composed else [0.0, 0.0],
-        "env_steps": env_steps, "wall_time_s": now["wall_time_s"],
-        "reload_eval_steps": now["reload_eval_steps"], "sessions": now["sessions"],
-        "retrained_checkpoints": list(search.cache.retrained),
-        "path": list(final.path) if final.path else None,
-        "path_probability_estimate": _path_probability(final.path, final.outcomes),
-        "edges": [r.to_dict() for r in search.edge_records.values()],
-        "refinements": [a.to_dict() for a in search.refinements],
-        "soundness": soundness,
-        "final_evaluation": composed.summary() if composed else None,
-        "search": config.to_dict(), "train": scenario.train.to_dict(),
-    }
+    result = RunResult(
+        scenario=scenario.name, seed=seed, refine=config.refine,
+        success_probability=composed.success_probability if composed else 0.0,
+        success_ci95=tuple(composed.success_ci95) if composed else (0.0, 0.0),
+        env_steps=env_steps, wall_time_s=now["wall_time_s"],
+        reload_eval_steps=now["reload_eval_steps"], sessions=now["sessions"],
+        retrained_checkpoints=list(search.cache.retrained),
+        path=list(final.path) if final.path else None,
+        path_probability_estimate=_path_probability(final.path, final.outcomes),
+        edges=[r.to_dict() for r in search.edge_records.values()],
+        refinements=[a.to_dict() for a in search.refinements],
+        soundness=soundness,
+        final_evaluation=composed.summary() if composed else None,
+        search=config.to_dict(), train=scenario.train.to_dict())
     atomic_write_json(out / STATE_FILE, {**now, "env_steps": env_steps})
     result = _keep_finished(out, previous, result, search.cache.retrained, log)
     if metrics is not None:
-        metrics("final/success_probability", result["success_probability"], env_steps)
+        metrics("final/success_probability", result.success_probability, env_steps)
     return RunOutcome(result, out, final.graph, final.path, composed, search, progress)
 
 
-def _keep_finished(out: Path, previous: dict[str, Any] | None, result: dict[str, Any],
-                   retrained: list[dict[str, str]], log: Callable[[str], None]) -> dict[str, Any]:
+def _keep_finished(out: Path, previous: RunResult | None, result: RunResult,
+                   retrained: list[dict[str, str]], log: Callable[[str], None]) -> RunResult:
     """Write ``result`` unless it would silently change a finished one: a worse
     re-evaluation of the same checkpoints keeps the finished result.json (logged); a result
     changed by checkpoints learned again is written, and the change logged."""
-    before = None if previous is None else float(previous["success_probability"])
-    now = float(result["success_probability"])
+    before = None if previous is None else previous.success_probability
+    now = result.success_probability
     if before is not None and now != before:
         if not retrained and now < before:
             log(f"{out / 'result.json'}: kept (success {before:.3f}); this resume re-evaluated "
@@ -293,5 +291,5 @@ def _keep_finished(out: Path, previous: dict[str, Any] | None, result: dict[str,
             return previous
         log(f"{out / 'result.json'}: success {before:.3f} -> {now:.3f} after learning "
             f"{len(retrained)} broken checkpoint(s) again")
-    atomic_write_json(out / "result.json", result)
+    result.save(out / "result.json")
     return result

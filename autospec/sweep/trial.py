@@ -7,12 +7,12 @@ import os
 import socket
 import time
 import traceback
-from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from autospec.io import LockedError, exclusive_lock, read_json
+from autospec.io import LockedError, exclusive_lock
+from autospec.result import ResultError, RunResult
 from autospec.procs import init_worker
 from autospec.sweep.plan import FAULT_ENV, FAULT_EXIT_CODE, InjectedFault, ScenarioRef
 
@@ -21,10 +21,6 @@ __all__ = ["TrialTask", "TRIAL_LOCK_WAIT_S", "execute_trial", "finished_result",
 
 TRIAL_LOCK_WAIT_S = 10.0
 """seconds an attempt waits for its trial folder's lock (a dying attempt lets go at once)"""
-
-_RESULT_KEYS = ("scenario", "seed", "success_probability", "success_ci95", "env_steps",
-                "wall_time_s")
-
 
 @dataclass(frozen=True)
 class TrialTask:
@@ -44,35 +40,31 @@ class TrialTask:
 
 
 def finished_result(run_dir: str | os.PathLike, scenario: str, variant: str,
-                    seed: int) -> dict[str, Any] | None:
+                    seed: int) -> RunResult | None:
     """The trial's ``result.json`` if it is there and valid for this trial, else None.
 
-    Valid: parsable JSON holding the contract's keys (``scenario``, ``seed``,
-    ``success_probability``, ``success_ci95``, ``env_steps``, ``wall_time_s``) for the same
-    scenario and seed, with ``refine`` / ``variant`` matching ``variant``.
+    Valid: a :class:`~autospec.result.RunResult` for the same scenario and seed, with
+    ``refine`` / ``variant`` matching ``variant``.
     """
-    path = Path(run_dir) / "result.json"
     try:
-        result = read_json(path)
-    except (OSError, ValueError):
+        result = RunResult.load(Path(run_dir) / "result.json")
+    except (OSError, ResultError):
         return None
-    if not isinstance(result, dict) or any(k not in result for k in _RESULT_KEYS):
-        return None
-    if result["scenario"] != scenario or result["seed"] != seed:
+    if result.scenario != scenario or result.seed != seed:
         return None
     if variant == "monolithic":
-        return result if result.get("variant") == "monolithic" else None
-    if result.get("variant") not in (None, variant) or \
-            result.get("refine") is not (variant == "autospec"):
+        return result if result.variant == "monolithic" else None
+    if result.variant not in (None, variant) or result.refine is not (variant == "autospec"):
         return None
     return result
 
 
-def result_summary(result: Mapping[str, Any]) -> dict[str, Any]:
-    lo, hi = result["success_ci95"]
-    return {"success_probability": float(result["success_probability"]),
-            "success_ci95": [float(lo), float(hi)], "env_steps": int(result["env_steps"]),
-            "wall_time_s": float(result["wall_time_s"])}
+def result_summary(result: RunResult) -> dict[str, Any]:
+    """What the sweep's state keeps of a trial's result."""
+    lo, hi = result.success_ci95
+    return {"success_probability": result.success_probability,
+            "success_ci95": [lo, hi], "env_steps": result.env_steps,
+            "wall_time_s": result.wall_time_s}
 
 
 def _worker_name() -> str:
@@ -147,8 +139,8 @@ def _execute_locked(task: TrialTask, run_dir: Path, base: dict[str, Any],
     if task.variant == "monolithic":
         from autospec.baseline import run_monolithic
 
-        result = run_monolithic(scenario, seed=task.seed, out_dir=run_dir, resume=resume,
-                                log=log)
+        result = RunResult.from_json(run_monolithic(scenario, seed=task.seed, out_dir=run_dir,
+                                                    resume=resume, log=log))
     else:
         from autospec.run import run_scenario
 
