@@ -251,3 +251,21 @@ def test_a_run_folder_another_process_writes_is_refused(run_copy: Path) -> None:
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_a_worse_re_evaluation_of_the_same_checkpoints_keeps_the_finished_result(
+        tmp_path: Path) -> None:
+    from autospec.result import RunResult
+    from autospec.run import _keep_finished
+
+    finished = RunResult("tiny", 0, 0.9, (0.8, 0.95), 100, 1.0)
+    finished.save(tmp_path / "result.json")
+    worse = RunResult("tiny", 0, 0.0, (0.0, 0.05), 100, 2.0)
+    lines: list[str] = []
+    assert _keep_finished(tmp_path, finished, worse, [], lines.append) == finished
+    assert RunResult.load(tmp_path / "result.json") == finished
+    assert len(lines) == 1 and "kept (success 0.900)" in lines[0]
+    retrained = [{"file": "edges/k/policy.pt", "reason": "holds non-finite weights"}]
+    assert _keep_finished(tmp_path, finished, worse, retrained, lines.append) == worse
+    assert RunResult.load(tmp_path / "result.json") == worse  # new work: written, and said
+    assert "0.900 -> 0.000 after learning 1 broken checkpoint(s) again" in lines[1]
