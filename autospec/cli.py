@@ -114,7 +114,7 @@ def _cpu_count() -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from autospec.report import print_summary
-    from autospec.run import RunExistsError
+    from autospec.run import RunExistsError, check_run_folder
     from autospec.tracking import run_tracker
 
     scenario = _load(args, "run")
@@ -140,6 +140,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     problem = _out_problem(out) or _resumable(out, args.resume) or _make_out(out)
     if problem:
         return _fail("run", problem)
+    if args.baseline != "monolithic":
+        try:  # a refused run writes nothing, not even the tracker's files
+            check_run_folder(scenario, out, seed=args.seed, refine=refine, resume=args.resume)
+        except RunExistsError as e:
+            return _fail("run", str(e))
     tracker = run_tracker(args.logger, out, scenario, variant, args.seed)
     try:
         if args.baseline == "monolithic":

@@ -14,6 +14,7 @@ from autospec.specs.graph import AbstractGraph
 
 if TYPE_CHECKING:
     from autospec.composed import ComposedResult
+    from autospec.result import RunResult
     from autospec.search import Search
 
 __all__ = ["RunOutcome"]
@@ -23,7 +24,7 @@ __all__ = ["RunOutcome"]
 class RunOutcome:
     """What :func:`~autospec.run.run_scenario` returns (``result`` is what result.json holds)."""
 
-    result: dict[str, Any]
+    result: RunResult
     out_dir: Path
     graph: AbstractGraph
     path: tuple[str, ...] | None

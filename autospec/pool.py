@@ -12,39 +12,32 @@ the same single torch thread), and the search consumes outcomes in its own order
 ahead for an edge the search never asks for costs wall time only: it is not counted in the
 run's env steps.
 
+The pool knows nothing of edges: :meth:`EdgePool.submit` takes the function a worker runs
+(``learn(world, learner, *args)``, e.g. :func:`autospec.edges.learn_payload`).
+
 Workers rebuild the world from a picklable recipe (``Scenario.world``), once per process. They
 are forked where the platform can (:func:`start_method`), since a spawned worker imports
-torch, torchrl and autospec again before its first edge.
+torch, torchrl and autospec again before its first edge. Workers die with the process that
+started them (:func:`autospec.procs.end_with_parent`).
 """
 
 from __future__ import annotations
 
 import copy
 import multiprocessing as mp
-import os
 import sys
-import threading
-import time
 from multiprocessing.pool import AsyncResult
 from typing import Any, Callable
 
 import torch
 
+from autospec.procs import init_worker, parent_token
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
 __all__ = ["EdgePool", "start_method"]
 
 _WORKER: dict[str, Any] = {}
-
-
-def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
-    """End this worker when the process that started it is gone (a killed search must not
-    leave workers computing edges nobody will ask for)."""
-    while True:
-        time.sleep(every_s)
-        if os.getppid() != parent:
-            os._exit(1)
 
 
 def start_method() -> str:
@@ -60,18 +53,14 @@ def start_method() -> str:
 
 
 def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
-                 parent: int) -> None:
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
-    torch.set_num_threads(1)
+                 parent: tuple[int, bool]) -> None:
+    init_worker(parent)
     _WORKER["world"] = world_factory()
     _WORKER["learner"] = learner
 
 
-def _learn_in_worker(task: Any, key: str, budget: int, eval_episodes: int) -> dict[str, Any]:
-    from autospec.edges import learn_task
-
-    return learn_task(_WORKER["world"], _WORKER["learner"], task, key, budget,
-                      eval_episodes).to_payload()
+def _run_in_worker(learn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    return learn(_WORKER["world"], _WORKER["learner"], *args)
 
 
 class EdgePool:
@@ -92,19 +81,20 @@ class EdgePool:
             learner = copy.copy(learner)
             learner.config = config.replace(progress_bar=False)
         self._pool = mp.get_context(start_method()).Pool(workers, _init_worker,
-                                                  (world_factory, learner, os.getpid()))
+                                                  (world_factory, learner, parent_token()))
         self._jobs: dict[str, AsyncResult] = {}
 
-    def submit(self, task: Any, key: str, budget: int, eval_episodes: int,
-               *, speculative: bool = False) -> bool:
-        """Start learning ``task`` (unless it is already under way); a ``speculative`` task is
-        only started while a worker is free. Returns whether the task is (now) under way."""
+    def submit(self, key: str, learn: Callable[..., Any], *args: Any,
+               speculative: bool = False) -> bool:
+        """Start ``learn(world, learner, *args)`` in a worker as task ``key`` (unless it is
+        already under way); ``learn`` must pickle (a module-level function). A ``speculative``
+        task is only started while a worker is free. Returns whether the task is (now) under
+        way."""
         if key in self._jobs:
             return True
         if speculative and self.busy() >= self.workers:
             return False
-        self._jobs[key] = self._pool.apply_async(_learn_in_worker,
-                                                 (task, key, budget, eval_episodes))
+        self._jobs[key] = self._pool.apply_async(_run_in_worker, (learn, args))
         return True
 
     def busy(self) -> int:
@@ -114,8 +104,9 @@ class EdgePool:
     def __contains__(self, key: str) -> bool:
         return key in self._jobs
 
-    def take(self, key: str) -> dict[str, Any]:
-        """Wait for ``key``'s task and return its payload (a worker's error is raised here)."""
+    def take(self, key: str) -> Any:
+        """Wait for ``key``'s task and return what it returned (a worker's error is raised
+        here)."""
         return self._jobs.pop(key).get()
 
     def close(self) -> None:
