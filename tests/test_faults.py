@@ -105,8 +105,9 @@ def test_a_refused_run_writes_nothing(run_copy: Path,
 
 def test_a_run_that_fails_in_its_set_up_leaves_no_run_json(tmp_path: Path) -> None:
     scenario = parse_scenario(TINY, "tiny.toml")
-    broken = dataclasses.replace(scenario, search=dataclasses.replace(scenario.search,
-                                                                      workers=0))
+    bad_search = dataclasses.replace(scenario.search)
+    object.__setattr__(bad_search, "workers", 0)  # past the config's own check: Search refuses it
+    broken = dataclasses.replace(scenario, search=bad_search)
     with pytest.raises(ValueError, match="workers must be >= 1"):
         run_scenario(broken, out_dir=tmp_path / "run", log=lambda m: None)
     assert not (tmp_path / "run" / "run.json").exists()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.colors import to_rgba
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.image import imread
 from matplotlib.patches import FancyArrowPatch
 from test_search import tiny
@@ -164,7 +165,7 @@ def test_the_arm_world_picture_draws_boxes_solid_or_dashed_and_paths_by_success(
                          success=[True, False, True], title="arm")
     (ax,) = fig.axes
     assert ax.name == "3d" and ax.get_title() == "arm"
-    fig.canvas.draw()   # 3-D collections hold their projected segments once drawn
+    FigureCanvasAgg(fig).draw()   # 3-D collections hold their projected segments once drawn
     boxes = [c for c in ax.collections if isinstance(c, LineCollection)]
     assert [len(c.get_segments()) for c in boxes] == [12, 12, 12]   # a box has 12 edges
     styles = [c.get_linestyle()[0][1] is None for c in boxes]        # solid: no dash pattern
