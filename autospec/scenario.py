@@ -315,8 +315,21 @@ def find_scenario(name_or_path: str) -> Path | None:
                     f"shipped: {known + ['default']})")
 
 
+def generated_scenario_text(name: str) -> str | None:
+    """The TOML text of the generated task ``generated:<seed>`` (:mod:`autospec.envs.tasks`);
+    None for any other name."""
+    from autospec.envs.tasks import generate_task, generated_seed, task_toml
+
+    task_seed = generated_seed(name)
+    return None if task_seed is None else task_toml(generate_task(task_seed))
+
+
 def load_scenario(name_or_path: str, seed: int = 0) -> Scenario:
-    """Load a scenario by file path, shipped name, or ``default`` (the embedded one)."""
+    """Load a scenario by file path, shipped name, ``generated:<seed>`` or ``default`` (the
+    embedded one)."""
+    text = generated_scenario_text(name_or_path)
+    if text is not None:
+        return parse_scenario(text, name_or_path, seed=seed)
     path = find_scenario(name_or_path)
     if path is None:
         return parse_scenario(DEFAULT_SCENARIO, "<default scenario>",

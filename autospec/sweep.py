@@ -239,10 +239,13 @@ def resolve_scenario(name_or_path: str) -> ScenarioRef:
     :raises autospec.specs.SpecError: when it does not exist or does not parse.
     :raises SweepError: when its name cannot be a folder name.
     """
-    from autospec.scenario import DEFAULT_SCENARIO, find_scenario
+    from autospec.scenario import DEFAULT_SCENARIO, find_scenario, generated_scenario_text
 
-    path = find_scenario(name_or_path)
-    if path is None:
+    generated = generated_scenario_text(name_or_path)
+    path = None if generated is not None else find_scenario(name_or_path)
+    if generated is not None:
+        ref = ScenarioRef("", name_or_path, generated, "generated")
+    elif path is None:
         ref = ScenarioRef("", "<default scenario>", DEFAULT_SCENARIO, "demo_nine_rooms")
     else:
         path = path.resolve()

@@ -5,7 +5,7 @@
 For every edge of a rooms scenario's ORIGINAL graph, start states are drawn from the source
 vertex's region (the world's start distribution for the graph source) and
 
-* ``oracle``: :func:`~autospec.envs.geodesic.greedy_descent` follows the edge's geodesic field
+* ``oracle``: :func:`~autospec.envs.oracle.edge_oracle` (greedy geodesic descent) follows the edge's geodesic field
   (free and safe space) with the real dynamics for the edge horizon, full speed, no noise —
   the share of starts it brings to the target, and the median steps;
 * ``--train``: the scenario's learner trains on the same edge task (its ``[train]`` preset and
@@ -27,8 +27,9 @@ from typing import Sequence
 import torch
 
 from autospec.edges import EdgeTask
-from autospec.envs.geodesic import geodesic_field, greedy_descent
-from autospec.envs.rooms import in_free_space, layout_tensors, rooms_step
+from autospec.envs.geodesic import geodesic_field
+from autospec.envs.oracle import edge_oracle, rooms_dynamics
+from autospec.envs.rooms import in_free_space, layout_tensors
 from autospec.envs.samplers import RegionSampler, StartSampler
 from autospec.specs.graph import AbstractGraph, Edge
 from autospec.world import World
@@ -66,11 +67,9 @@ def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = 
     if world.free_boxes is None:
         raise ValueError(f"bench_edge_feasibility: {sc.name} is not a rooms world (no map)")
     base = world.make_base_env(1)
-    tables = layout_tensors(base.layout)
+    layout = base.layout
     base.close()
-
-    def step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return rooms_step(state, action, tables)
+    step = rooms_dynamics(layout)
 
     names = list(edges_by_name(sc, edges))
     rows = []
@@ -80,20 +79,15 @@ def edge_rows(scenario: str, seed: int = 0, *, starts: int = 500, train: bool = 
         gen = torch.Generator().manual_seed(seed * 1000 + i)
         sampler = source_sampler(world, graph, edge)
         s0 = sampler(starts, gen)
-        s0 = s0[in_free_space(s0, tables)]
+        s0 = s0[in_free_space(s0, layout_tensors(layout))]
         target = graph.target_region(edge)
-        field = geodesic_field(world.free_boxes, target, edge.safety, cell)
-        t0 = time.perf_counter()
-        d = greedy_descent(field, target, edge.safety, step, s0, world.edge_horizon)
-        geo = field(s0)
-        row = {"edge": f"{edge.source}->{edge.target}", "starts": int(s0.shape[0]),
-               "geodesic_median": float(geo[torch.isfinite(geo)].median())
-               if torch.isfinite(geo).any() else None,
-               "oracle_rate": d.rate,
-               "oracle_steps_median": float(d.steps[d.reached].float().median())
-               if d.reached.any() else None,
-               "oracle_s": time.perf_counter() - t0}
+        oracle = edge_oracle(world.free_boxes, step, s0, target, edge.safety,
+                             world.edge_horizon, cell=cell)
+        row = {"edge": f"{edge.source}->{edge.target}", "starts": oracle.starts,
+               "geodesic_median": oracle.geodesic_median, "oracle_rate": oracle.rate,
+               "oracle_steps_median": oracle.steps_median, "oracle_s": oracle.seconds}
         if train:
+            field = geodesic_field(world.free_boxes, target, edge.safety, cell)
             row.update(_train(sc, world, sampler, target, edge.safety, field, seed))
         rows.append(row)
         print(_line(row), flush=True)

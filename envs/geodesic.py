@@ -228,6 +228,8 @@ class Descent:
     """``[n]`` long: the step that reached it (``-1`` where none did)"""
     violated: torch.Tensor
     """``[n]`` bool: a state outside the safety region was entered first"""
+    final: torch.Tensor | None = None
+    """``[n, 2]``: where each descent stopped (the arrival state where ``reached``)"""
 
     @property
     def rate(self) -> float:
@@ -242,7 +244,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
     Every step tries ``headings`` full-speed actions ``(1, theta)`` (``theta`` evenly spaced in
     ``[-1, 1)``, the rooms action convention) from every state in one batched ``step`` call and
     keeps the one whose end point has the smallest geodesic distance (a target state counts as
-    ``-inf``). It needs no learning, so when it reaches the target from most starts within the
+    ``-inf``, an unsafe one as ``inf``: the field's cells overlap the unsafe region's edge). It needs no learning, so when it reaches the target from most starts within the
     edge horizon and a learner does not, the edge is a learning failure, not an infeasible task.
 
     One batched ``step`` call per time step (a diagnostic: the loop runs over the horizon, not
@@ -263,7 +265,8 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
         if not live.any():
             break
         cand = step(state.repeat_interleave(headings, dim=0), actions).reshape(n, headings, 2)
-        score = field(cand).double().masked_fill(target.robustness(cand) > 0, -math.inf)
+        score = field(cand).double().masked_fill(~(safety.robustness(cand) > 0), math.inf)
+        score = score.masked_fill(target.robustness(cand) > 0, -math.inf)
         nxt = cand[torch.arange(n), score.argmin(dim=1)]
         state = torch.where(live[:, None], nxt, state)
         bad = live & ~(safety.robustness(state) > 0)
@@ -271,4 +274,4 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
         violated |= bad
         reached |= good
         steps[good] = t + 1
-    return Descent(reached, steps, violated)
+    return Descent(reached, steps, violated, state)
