@@ -1,10 +1,11 @@
 """Learning one edge task, with a cache keyed by what defines the task.
 
 An edge task is defined by its start states, its target region, its safety region, the
-horizon, the learner (class and configuration), the run seed and — with warm starts — the
-edge whose policy its learner starts from. Two edges with the same
-definition — in two passes of the search, in two refinement candidates, or before and after
-a crash — are learned once. The disk copy of the cache is the search's checkpoint: every
+horizon, the reward, the learner (class and configuration) and the run seed. Two edges with
+the same definition — in two passes of the search, in two refinement candidates, or before
+and after a crash — are learned once. The weights a learner starts from (a warm start) are not
+part of the definition: one edge task has one cached outcome, whatever warm start produced it,
+so the policy that earned a refinement its acceptance is the one every later pass uses. The disk copy of the cache is the search's checkpoint: every
 learned edge is written (policy ``state_dict`` + JSON metadata, atomically) as soon as it is
 learned, and a resumed run finds it there.
 """
@@ -59,7 +60,7 @@ class WarmStart:
     (the search's: the last edge of the best path into the source vertex)."""
 
     key: str
-    """task key of the edge the weights come from (part of the new task's identity)"""
+    """task key of the edge the weights come from (recorded in the outcome's ``info``)"""
     weights: dict[str, torch.Tensor]
     """its policy's ``state_dict``"""
 
@@ -79,7 +80,8 @@ class EdgeTask:
     horizon: int
     reward: EdgeReward = EdgeReward()
     warm: WarmStart | None = None
-    """start the learner from these weights (``train(..., init=warm.weights)``)"""
+    """start the learner from these weights (``train(..., init=warm.weights)``) when the task
+    is learned; not part of :meth:`key`"""
 
     def key(self, learner: EdgeLearner, seed: int) -> str:
         h = hashlib.sha256()
@@ -89,8 +91,6 @@ class EdgeTask:
                  str(self.horizon), learner_fingerprint(learner), str(seed)]
         if self.reward != EdgeReward():      # keys of default-reward tasks stay as they were
             parts.append(json.dumps(dataclasses.asdict(self.reward), sort_keys=True))
-        if self.warm is not None:
-            parts.append(f"warm:{self.warm.key}")
         for part in parts:
             h.update(part.encode())
             h.update(b"|")

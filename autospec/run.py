@@ -14,7 +14,6 @@ Writes are atomic, so a run killed at any moment leaves every file either old or
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ import torch
 from autospec.composed import ComposedResult, evaluate_composed
 from autospec.io import atomic_write_json, read_json
 from autospec.scenario import Scenario
-from autospec.search import EdgeRecord, Search
+from autospec.search import EdgeRecord, Search, path_estimate
 from autospec.specs.graph import AbstractGraph
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
@@ -48,13 +47,6 @@ class RunOutcome:
     composed: ComposedResult | None
     search: Search
     progress: list[dict[str, Any]] = field(default_factory=list)
-
-
-def _path_probability(path: tuple[str, ...] | None, outcomes: dict) -> float:
-    """Product of the chosen path's edge success estimates (0 without a path)."""
-    if path is None:
-        return 0.0
-    return math.prod(outcomes[(u, v)].p for u, v in zip(path, path[1:]))
 
 
 def _soundness(search: Search, composed: ComposedResult | None) -> dict[str, Any]:
@@ -131,18 +123,25 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
     search_ref.append(search)
     log(f"{scenario.name}: {'AutoSpec' if config.refine else 'DiRL'} search, seed {seed}")
     final = search.run()
-    atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
 
-    composed = None
-    if final.path is not None:
-        policies = {k: o.actor for k, o in final.outcomes.items()}
+    composed, judged, judge_steps = None, [], 0
+    for cand in search.candidates or [final]:       # the best candidate path, end to end
+        if cand.path is None:
+            continue
+        policies = {k: o.actor for k, o in cand.outcomes.items()}
         gen = torch.Generator().manual_seed(seed * 7919 + 17)
-        composed = evaluate_composed(world, final.graph, final.path, policies, scenario.spec,
-                                     config.final_episodes, gen)
-        log(f"composed policy along {' -> '.join(final.path)}: success "
-            f"{composed.success_probability:.3f} [{composed.success_ci95[0]:.2f}, "
-            f"{composed.success_ci95[1]:.2f}] on the original specification")
-    env_steps = search.cache.env_steps + (composed.env_steps if composed else 0)
+        ev = evaluate_composed(world, cand.graph, cand.path, policies, scenario.spec,
+                               config.final_episodes, gen)
+        judge_steps += ev.env_steps
+        judged.append({"path": list(cand.path), "refined": cand.graph is not graph,
+                       "success_probability": ev.success_probability})
+        log(f"composed policy along {' -> '.join(cand.path)}: success "
+            f"{ev.success_probability:.3f} [{ev.success_ci95[0]:.2f}, "
+            f"{ev.success_ci95[1]:.2f}] on the original specification")
+        if composed is None or ev.success_probability > composed.success_probability:
+            composed, final = ev, cand
+    atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
+    env_steps = search.cache.env_steps + judge_steps
     wall = time.perf_counter() - t0
 
     soundness = _soundness(search, composed)
@@ -152,7 +151,8 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
         "success_ci95": list(composed.success_ci95) if composed else [0.0, 0.0],
         "env_steps": env_steps, "wall_time_s": wall,
         "path": list(final.path) if final.path else None,
-        "path_probability_estimate": _path_probability(final.path, final.outcomes),
+        "candidates": judged,
+        "path_probability_estimate": path_estimate(final.path, final.outcomes),
         "edges": [r.to_dict() for r in search.edge_records.values()],
         "refinements": [a.to_dict() for a in search.refinements],
         "soundness": soundness,

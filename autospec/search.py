@@ -17,7 +17,10 @@ changed edges are learned and the product of the probabilities along the candida
 path is its score; the first candidate whose score reaches the threshold is accepted (else
 the best one that beats the unrefined edge, else none — and the record says so). After an
 accepted refinement the search starts again on the refined graph; the edge cache makes every
-unchanged edge free. ``refine=False`` is exactly DiRL.
+unchanged edge free (one edge task, one outcome: a warm start is not part of its key). When
+the last pass ran on a refined graph, DiRL's pass on the original graph is finished too
+(``keep_dirl_path``; its learned edges are free) and both paths are offered as candidates, so
+the answer judged end to end is never below DiRL's. ``refine=False`` is exactly DiRL.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
-__all__ = ["SearchConfig", "EdgeRecord", "RefinementAttempt", "PassResult", "Search"]
+__all__ = ["SearchConfig", "EdgeRecord", "RefinementAttempt", "PassResult", "Search",
+           "path_estimate"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,10 @@ class SearchConfig:
     warm_start: bool = False
     """start each edge's learner from the policy of the edge that led to its source vertex
     (the learner must accept ``train(..., init=weights)``; see ``trainers/protocol.py``)"""
+    keep_dirl_path: bool = True
+    """with refinement: after the last pass on a refined graph, also finish DiRL's pass on the
+    original graph (learned edges are reused) and offer its path too, so that the answer,
+    judged end to end, is never below DiRL's"""
 
     @staticmethod
     def from_dict(d: dict[str, Any], path: str = "search") -> "SearchConfig":
@@ -140,6 +148,13 @@ class PassResult:
 
 
 
+def path_estimate(path: tuple[str, ...] | None, outcomes: dict[EdgeKey, EdgeOutcome]) -> float:
+    """Product of a path's edge success estimates (0 without a path)."""
+    if path is None:
+        return 0.0
+    return math.prod(outcomes[(u, v)].p for u, v in zip(path, path[1:]))
+
+
 class Search:
     """DiRL search (+ AutoSpec refinement) for one graph in one world."""
 
@@ -166,6 +181,10 @@ class Search:
         self._tried: set[str] = set()
         self._warm: dict[str, WarmStart] = {}
         """per pass: the weights edges out of each reached vertex start from (warm_start)"""
+        self.candidates: list[PassResult] = []
+        """every pass of :meth:`run` that ended with a path: the last pass on the refined
+        graph, then DiRL's pass on the original graph (``keep_dirl_path``); the end-to-end
+        evaluation picks among them (``autospec.run``)"""
 
     # ------------------------------------------------------------------ edges
     def _task(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
@@ -220,8 +239,9 @@ class Search:
         return out
 
     # ------------------------------------------------------------------ one pass
-    def dijkstra(self, graph: AbstractGraph) -> PassResult:
-        """One pass of DiRL's search; may stop early with a refined graph to restart on."""
+    def dijkstra(self, graph: AbstractGraph, *, refine: bool = True) -> PassResult:
+        """One pass of DiRL's search; may stop early with a refined graph to restart on (only
+        when ``refine`` and the config's ``refine``)."""
         dist: dict[str, float] = {graph.source: 0.0}
         start: dict[str, StartSampler] = {graph.source: self.world.initial}
         parent: dict[str, Edge] = {}
@@ -247,7 +267,7 @@ class Search:
                     continue
                 out = self._learn(graph, e, start[u], self._warm.get(u))
                 outcomes[e.key] = out
-                if self.config.refine and out.p < self.config.threshold \
+                if refine and self.config.refine and out.p < self.config.threshold \
                         and out.key not in self._tried:
                     self._tried.add(out.key)
                     refined = self._refine(graph, e, out, start, parent)
@@ -398,11 +418,22 @@ class Search:
     def _run(self) -> PassResult:
         graph = self.original
         passes = 0
+        self.candidates = []
         while True:
             passes += 1
             self.log(f"search pass {passes}: {len(graph.vertices)} vertices, "
                      f"{len(graph.edges)} edges")
             result = self.dijkstra(graph)
+            if result.path is not None:
+                self.candidates.append(result)
             if result.restart_with is None:
-                return result
+                break
             graph = result.restart_with
+        if self.config.refine and self.config.keep_dirl_path and graph is not self.original:
+            self.log("DiRL's pass on the original graph (learned edges are reused)")
+            dirl = self.dijkstra(self.original, refine=False)
+            if dirl.path is not None:
+                self.candidates.append(dirl)
+        if not self.candidates:
+            return result
+        return max(self.candidates, key=lambda c: path_estimate(c.path, c.outcomes))

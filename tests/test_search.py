@@ -83,11 +83,10 @@ def test_warm_start_learns_each_edge_from_the_policy_that_led_to_its_source(tmp_
             for e in (first, second)}
     assert "warm_start" not in meta[first["key"]]["info"]             # the source: fresh
     assert meta[second["key"]]["info"]["warm_start"] == first["key"]
-    # the same edge without a warm start is another task (another key)
+    # the weights a learner starts from are not part of the edge task (its key)
     cold = run_scenario(tiny("achieve B; achieve C"), seed=0, out_dir=tmp_path / "cold",
                         log=lambda s: None).result
-    assert cold["edges"][0]["key"] == first["key"]
-    assert cold["edges"][1]["key"] != second["key"]
+    assert [e["key"] for e in cold["edges"]] == [first["key"], second["key"]]
 
 
 class FollowLearner:
@@ -105,30 +104,104 @@ class FollowLearner:
                 return torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi), -1)
         return TensorDictModule(Follow(), in_keys=["observation"], out_keys=["action"])
 
+    trained = 0
+
     def train(self, make_env, budget, generator, init=None):    # init: nothing to start from
         from autospec.trainers import TrainResult
         from autospec.trainers.protocol import env_dims
+        self.trained += 1
         env = make_env(1)
         policy = self.build_policy(*env_dims(env))
         env.close()
         return TrainResult(policy, [], 0)
 
 
-def test_a_tightened_copy_of_the_refined_edge_starts_from_its_own_policy():
+def test_a_refined_edge_task_keeps_the_outcome_its_own_warm_start_earned():
+    """A refinement candidate's tightened copy of the refined edge learns from the edge's own
+    policy and earns the acceptance; the next pass looks the same edge task up with another
+    warm start (here none: the source's edges start fresh). It must get that outcome, not
+    retrain the edge."""
     import torch
     from autospec.edges import WarmStart
     from autospec.search import Search, SearchConfig
     sc = tiny("achieve B; achieve C")
     world, graph = sc.world(), sc.graph
-    search = Search(graph, world, FollowLearner(), SearchConfig(warm_start=True, refine=False),
+    learner = FollowLearner()
+    search = Search(graph, world, learner, SearchConfig(warm_start=True, refine=False),
                     log=lambda s: None)
     own = WarmStart("e" * 20, {"w": torch.zeros(1)})
     first = graph.edge("start", "B")
     start = {"start": world.initial}
     search._local_score(graph, [first], start, refined=(first.key, own))
-    search._local_score(graph, [first], start)
-    infos = [o.info for o in search.cache._memory.values()]
-    assert sorted(i.get("warm_start", "fresh") for i in infos) == ["e" * 20, "fresh"]
+    accepted = next(iter(search.cache._memory.values()))
+    other = WarmStart("f" * 20, {"w": torch.ones(1)})
+    assert search._learn(graph, first, world.initial, None) is accepted
+    assert search._learn(graph, first, world.initial, other) is accepted
+    assert len(search.cache._memory) == 1 and learner.trained == 1
+    assert accepted.info["warm_start"] == "e" * 20
+
+
+class TaggedLearner(FollowLearner):
+    """A scripted learner that writes the number of its training call into the policy (a
+    buffer) and decides the policy from the task: towards region ``half`` it follows only
+    from start states with ``y < 4`` (half of them); a policy warm-started from training call
+    ``fails_after`` stands still (a later pass that relearns an edge badly); else it follows."""
+
+    def __init__(self, half, fails_after: int) -> None:
+        self.half, self.fails_after, self.trained = half, fails_after, 0
+
+    def build_policy(self, obs_dim: int, action_dim: int, mode: str = "follow", tag: int = 0):
+        import math
+
+        import torch
+        from tensordict.nn import TensorDictModule
+
+        class Scripted(torch.nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.register_buffer("tag", torch.tensor([float(tag)]))
+                self.register_buffer("mode", torch.tensor([("follow", "half", "stay")
+                                                           .index(mode)]))
+
+            def forward(self, obs: torch.Tensor) -> torch.Tensor:
+                go = torch.ones_like(obs[..., -2])
+                if int(self.mode) == 1:
+                    go = (obs[..., 1] < 4.0).float()
+                elif int(self.mode) == 2:
+                    go = torch.zeros_like(go)
+                return torch.stack((2 * go - 1, obs[..., -2] / math.pi), -1)
+        return TensorDictModule(Scripted(), in_keys=["observation"], out_keys=["action"])
+
+    def train(self, make_env, budget, generator, init=None):
+        from autospec.trainers import TrainResult
+        from autospec.trainers.protocol import env_dims
+        self.trained += 1
+        env = make_env(1)
+        dims, target = env_dims(env), env.transform[0].target
+        env.close()
+        if init is not None and int(init["module.tag"]) == self.fails_after:
+            mode = "stay"
+        else:
+            mode = "half" if target == self.half else "follow"
+        return TrainResult(self.build_policy(*dims, mode=mode, tag=self.trained), [], 0)
+
+
+def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
+    """start -> B succeeds from half its starts; ReachRefine's tightened B' is learned and
+    accepted, but the refined pass relearns B' -> C badly and finds no path. DiRL's path
+    start -> B -> C (about 0.5) is still the answer, judged end to end."""
+    sc = parse_scenario(TINY.replace("FORMULA", "achieve B; achieve C")
+                        .replace("refine = false", "refine = true\nwarm_start = true")
+                        + '\n[reward]\nshaping = "geodesic"\n', "t.toml")
+    learner = TaggedLearner(sc.graph.vertex("B").region, fails_after=2)
+    res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
+    accepted = [r for r in res["refinements"] if r["accepted"]]
+    assert accepted and accepted[0]["edge"] == ["start", "B"]
+    judged = {tuple(c["path"]): c for c in res["candidates"]}
+    assert set(judged) == {("start", "B", "C")}        # the refined pass found no path
+    assert judged[("start", "B", "C")]["refined"] is False
+    assert res["path"] == ["start", "B", "C"]
+    assert 0.3 <= res["success_probability"] <= 0.7
 
 
 def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):
