@@ -54,7 +54,8 @@ infeasible edge (rate <= :data:`INFEASIBLE`), so that only a refinement can succ
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -153,6 +154,8 @@ class GeneratedTask:
     draws: int
     """draws the generator made for this seed (the last one passed every check)"""
     oracle: TaskOracle = field(repr=False)
+    oracle_seed: int = 0
+    """the seed of the annotations' start states (``annotate(..., seed=oracle_seed)``)"""
 
     @property
     def name(self) -> str:
@@ -452,6 +455,12 @@ def _passes(draft: _Draft, horizon: int, gen: torch.Generator) -> bool:
 def annotate(layout: RoomsLayout, graph: AbstractGraph, start: Region, horizon: int,
              seed: int = 0) -> TaskOracle:
     """The oracle's annotations of ``graph`` in ``layout`` (see the module docstring)."""
+    with _one_thread():
+        return _annotate(layout, graph, start, horizon, seed)
+
+
+def _annotate(layout: RoomsLayout, graph: AbstractGraph, start: Region, horizon: int,
+              seed: int) -> TaskOracle:
     free, step = layout.free_boxes(), rooms_dynamics(layout)
     gen = torch.Generator().manual_seed(seed)
     edges = {}
@@ -464,6 +473,18 @@ def annotate(layout: RoomsLayout, graph: AbstractGraph, start: Region, horizon: 
     return TaskOracle(edges, best_path_oracle(graph, free, step, starts, horizon))
 
 
+@contextmanager
+def _one_thread() -> Iterator[None]:
+    """Run on one torch thread: the oracle's tensors are small, and a thread pool on a busy
+    machine makes them many times slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 @lru_cache(maxsize=64)
 def generate_task(seed: int) -> GeneratedTask:
     """The task of ``seed`` (deterministic; see the module docstring for the distribution).
@@ -472,6 +493,11 @@ def generate_task(seed: int) -> GeneratedTask:
     """
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SpecError(f"generate_task: the seed must be a non-negative int, got {seed!r}")
+    with _one_thread():
+        return _generate(seed)
+
+
+def _generate(seed: int) -> GeneratedTask:
     rng = np.random.default_rng(seed)
     shape = SHAPES[seed % len(SHAPES)]
     for draws in range(1, MAX_DRAWS + 1):
@@ -485,11 +511,11 @@ def generate_task(seed: int) -> GeneratedTask:
             continue
         graph = compile_graph(parse(formula, draft.regions))
         longest = max(len(p) - 1 for p in graph.paths())
-        oracle = annotate(draft.layout, graph, draft.regions["START"], horizon,
-                          int(rng.integers(2**62)))
+        oracle_seed = int(rng.integers(2**62))
+        oracle = _annotate(draft.layout, graph, draft.regions["START"], horizon, oracle_seed)
         return GeneratedTask(seed, shape, variant, draft.layout, dict(draft.regions),
                              dict(draft.toml), formula, horizon, horizon * longest, draws,
-                             oracle)
+                             oracle, oracle_seed)
     raise SpecError(f"generate_task: no task of shape {shape!r} passed the oracle's checks in "
                     f"{MAX_DRAWS} draws for seed {seed}")
 
