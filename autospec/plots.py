@@ -130,6 +130,22 @@ def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
         fig.savefig(out / "layout.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
         yield f"wrote {out / 'layout.png'}"
+    yield from _show_generated(scenario, out)
+
+
+def _show_generated(scenario: "Scenario", out: Path) -> Iterable[str]:
+    """For a generated task (``generated:<seed>``): the oracle's annotations and paths."""
+    from autospec.envs.tasks import generate_task, generated_seed, oracle_lines
+
+    task_seed = generated_seed(scenario.source)
+    if task_seed is None:
+        return
+    from autospec.envs.plotting import plot_task_oracle, save_figure
+
+    task = generate_task(task_seed)
+    yield from oracle_lines(task)
+    save_figure(plot_task_oracle(task), out / "oracle.png")
+    yield f"wrote {out / 'oracle.png'}"
 
 
 def compare_runs(dirs: list[Path], out: Path) -> list[Path]:

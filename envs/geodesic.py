@@ -230,6 +230,8 @@ class Descent:
     """``[n]`` bool: a state outside the safety region was entered first"""
     final: torch.Tensor | None = None
     """``[n, 2]``: where each descent stopped (the arrival state where ``reached``)"""
+    trajectory: torch.Tensor | None = None
+    """``[n, T + 1, 2]`` states from the start on (``record=True``; frozen once stopped)"""
 
     @property
     def rate(self) -> float:
@@ -238,7 +240,8 @@ class Descent:
 
 def greedy_descent(field: GeodesicField, target: Region, safety: Region,
                    step: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-                   starts: torch.Tensor, horizon: int, *, headings: int = 32) -> Descent:
+                   starts: torch.Tensor, horizon: int, *, headings: int = 32,
+                   record: bool = False) -> Descent:
     """Follow the field downhill with the real dynamics: an oracle for "is this edge feasible?".
 
     Every step tries ``headings`` full-speed actions ``(1, theta)`` (``theta`` evenly spaced in
@@ -252,6 +255,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
 
     :param step: batched dynamics ``(states [m, 2], actions [m, 2]) -> next states [m, 2]``.
     :param starts: ``[n, 2]`` start states in free space.
+    :param record: keep every state (:attr:`Descent.trajectory`, for pictures).
     """
     n = starts.shape[0]
     theta = torch.linspace(-1.0, 1.0, headings + 1)[:-1]
@@ -260,6 +264,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
     reached = torch.zeros(n, dtype=torch.bool)
     violated = torch.zeros(n, dtype=torch.bool)
     steps = torch.full((n,), -1, dtype=torch.long)
+    visited = [state] if record else []
     for t in range(horizon):
         live = ~(reached | violated)
         if not live.any():
@@ -274,4 +279,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
         violated |= bad
         reached |= good
         steps[good] = t + 1
-    return Descent(reached, steps, violated, state)
+        if record:
+            visited.append(state)
+    return Descent(reached, steps, violated, state,
+                   torch.stack(visited, dim=1) if record else None)

@@ -69,6 +69,10 @@ class EdgeOracle:
     """wall time of the descent"""
     arrivals: torch.Tensor = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
     """``[k, 2]`` arrival states of the successful descents"""
+    trajectory: torch.Tensor | None = field(repr=False, compare=False, default=None)
+    """``[n, T + 1, 2]`` every descent's states (``record=True``)"""
+    reached: torch.Tensor | None = field(repr=False, compare=False, default=None)
+    """``[n]`` bool: which descents reached the target"""
 
     def to_dict(self) -> dict:
         return {"starts": self.starts, "rate": self.rate, "steps_median": self.steps_median,
@@ -76,14 +80,16 @@ class EdgeOracle:
 
 
 def edge_oracle(free: Sequence[Box], step: Step, starts: torch.Tensor, target: Region,
-                safety: Region, horizon: int, *, cell: float = ORACLE_CELL) -> EdgeOracle:
+                safety: Region, horizon: int, *, cell: float = ORACLE_CELL,
+                record: bool = False) -> EdgeOracle:
     """Greedy descent of the geodesic field to ``target`` inside ``safety`` from ``starts``
-    (``[n, 2]``, free space) for ``horizon`` steps of ``step``."""
+    (``[n, 2]``, free space) for ``horizon`` steps of ``step`` (``record``: keep the
+    trajectories)."""
     t0 = time.perf_counter()
     if starts.shape[0] == 0:
         return EdgeOracle(0, 0.0, None, None, None, 0.0, torch.zeros(0, 2))
     field_ = geodesic_field(tuple(free), target, safety, cell)
-    d = greedy_descent(field_, target, safety, step, starts, horizon)
+    d = greedy_descent(field_, target, safety, step, starts, horizon, record=record)
     geo = field_(starts)
     finite = torch.isfinite(geo)
     done = d.steps[d.reached]
@@ -92,7 +98,7 @@ def edge_oracle(free: Sequence[Box], step: Step, starts: torch.Tensor, target: R
         float(done.float().median()) if done.numel() else None,
         int(done.max()) if done.numel() else None,
         float(geo[finite].median()) if finite.any() else None,
-        time.perf_counter() - t0, d.final[d.reached])
+        time.perf_counter() - t0, d.final[d.reached], d.trajectory, d.reached)
 
 
 @dataclass(frozen=True)
@@ -111,14 +117,16 @@ class PathOracle:
 
 
 def path_oracle(graph: AbstractGraph, path: Sequence[str], free: Sequence[Box], step: Step,
-                starts: torch.Tensor, horizon: int, *, cell: float = ORACLE_CELL) -> PathOracle:
-    """Run :func:`edge_oracle` along ``path``: edge ``k + 1`` starts at edge ``k``'s arrivals."""
+                starts: torch.Tensor, horizon: int, *, cell: float = ORACLE_CELL,
+                record: bool = False) -> PathOracle:
+    """Run :func:`edge_oracle` along ``path``: edge ``k + 1`` starts at edge ``k``'s arrivals
+    (``record``: keep each edge's trajectories)."""
     n0 = int(starts.shape[0])
     states, rows = starts, []
     for u, v in zip(path, path[1:]):
         edge = graph.edge(u, v)
         row = edge_oracle(free, step, states, graph.target_region(edge), edge.safety, horizon,
-                          cell=cell)
+                          cell=cell, record=record)
         rows.append(row)
         states = row.arrivals
     return PathOracle(tuple(path), states.shape[0] / n0 if n0 else 0.0, tuple(rows))

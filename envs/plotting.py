@@ -17,6 +17,7 @@ one coordinate) by a filled contour of ``region.contains`` on a grid. An avoid r
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -40,8 +41,12 @@ from autospec.specs import (
 
 from .layouts import RoomsLayout
 
+if TYPE_CHECKING:
+    from .tasks import GeneratedTask
+
 __all__ = ["ORIGINAL_STYLE", "REFINED_STYLE", "draw_layout", "draw_region", "draw_regions",
-           "draw_trajectories", "plot_rooms", "polygon_vertices", "save_figure"]
+           "draw_trajectories", "plot_rooms", "plot_task_oracle", "polygon_vertices",
+           "save_figure"]
 
 ORIGINAL_STYLE: dict = {"alpha": 0.35, "linewidth": 1.5, "linestyle": "-", "hatch": None,
                         "fill": True}
@@ -351,3 +356,28 @@ def plot_rooms(layout: RoomsLayout, *, regions: Mapping[str, Region] | None = No
 def save_figure(fig: Figure, path, *, dpi: int = 120) -> None:
     """Save ``fig`` (PNG/PDF/SVG by the path's extension)."""
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
+
+
+def plot_task_oracle(task: "GeneratedTask", ax: Axes | None = None, *,
+                     starts: int = 24) -> Figure:
+    """A generated task (:mod:`autospec.envs.tasks`): its layout, its regions and the oracle's
+    greedy descents along the best path of the original graph, from ``starts`` start states
+    (one colour per edge, descents that fail in red)."""
+    from .oracle import free_starts, path_oracle, rooms_dynamics
+
+    fig, ax = _axes(ax)
+    lay, graph = task.layout, task.graph
+    plot_rooms(lay, regions=task.regions, ax=ax)
+    path = task.oracle.best_path or next(graph.paths())
+    s0 = free_starts(lay, task.regions["START"], starts,
+                     torch.Generator().manual_seed(task.oracle_seed))
+    run = path_oracle(graph, path, lay.free_boxes(), rooms_dynamics(lay), s0,
+                      task.edge_horizon, record=True)
+    for i, edge in enumerate(run.edges):
+        if edge.trajectory is not None and edge.trajectory.shape[0]:
+            colour = _PALETTE[(i + 2) % len(_PALETTE)]
+            draw_trajectories(edge.trajectory, ax, success=edge.reached,
+                              colors=(colour, "tab:red"), linewidth=1.2)
+    ax.set_title(f"{task.name}: {task.variant}, oracle path {' -> '.join(path)} "
+                 f"({run.success:.2f})", fontsize=9)
+    return fig
