@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     torch.set_num_threads(1)
     edges = [e.strip() for e in args.edges.split(",")] if args.edges else None
     rows = edge_rows(args.scenario, args.seed, starts=args.starts, train=args.train, edges=edges)
-    name = Path(args.scenario).stem
+    name = Path(args.scenario).stem.replace(":", "_")
     out = Path(args.out or f"benchmarks/results/edge_feasibility_{name}_seed{args.seed}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"scenario": args.scenario, "seed": args.seed, "train": args.train,

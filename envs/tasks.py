@@ -87,7 +87,7 @@ GRID_STRETCH = 1.1
 """a part meant infeasible: its grid geodesic exceeds this times the horizon's reach (the
 grid over-estimates true path length by up to ~8%)"""
 MAX_DRAWS = 500
-"""draws per seed before the generator gives up (never reached over seeds 0-999)"""
+"""draws per seed before the generator gives up with an error"""
 ORACLE_STARTS = 128
 """start states per oracle run of the annotations"""
 CHECK_STARTS = 64

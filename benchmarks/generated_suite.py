@@ -1,0 +1,173 @@
+"""The generated suite: oracle bound, DiRL and AutoSpec on generated rooms tasks.
+
+    python -m benchmarks.generated_suite --seeds 0-49 [--variants dirl,autospec]
+        [--edge-budget N] [--backend serial|local] [--workers N] [--out runs/generated]
+
+Task seed ``s`` is the scenario ``generated:s`` (:mod:`autospec.envs.tasks`), run with run
+seed 0 through ``autospec sweep``'s machinery (finished trials are reused: ``--resume``
+semantics always). ``--edge-budget`` (and ``--eval-episodes``) add a ``[search]`` table to
+the generated scenario files, written to ``OUT/scenarios/``; without them every task runs on
+the defaults. Writes ``benchmarks/results/generated.{md,csv}``: per shape and overall the
+oracle bound, each variant's success mean ± std, env steps and wall time; the edges that
+ended with no successful rollout while every operator declined; the seeds where AutoSpec
+scored below DiRL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import statistics
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from autospec.envs.tasks import SHAPES, generate_task, task_toml
+from autospec.io import read_json
+from autospec.sweep import parse_seeds, parse_variants, run_sweep
+
+RESULTS = Path(__file__).resolve().parent / "results"
+NOISE = 0.05
+"""a difference in success below this counts as evaluation noise"""
+
+
+def scenario_files(seeds: list[int], out: Path, search: dict[str, Any]) -> list[Path]:
+    """Write ``generated:<seed>``'s scenario file for each seed (with ``search`` as its
+    ``[search]`` table) into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    table = "".join(f"{k} = {v}\n" for k, v in search.items())
+    paths = []
+    for s in seeds:
+        path = out / f"generated_{s}.toml"
+        path.write_text(task_toml(generate_task(s)) + (f"\n[search]\n{table}" if table else ""))
+        paths.append(path)
+    return paths
+
+
+def declined_edges(result: dict[str, Any]) -> int:
+    """Edges of a run that ended with no successful rollout while every operator tried on
+    them declined."""
+    tried: dict[tuple[str, str], list[bool]] = defaultdict(list)
+    for a in result.get("refinements", []):
+        tried[tuple(a["edge"])].append(bool(a["declined"]))
+    return sum(1 for e in result["edges"] if e["success_probability"] == 0.0
+               and tried.get((e["source"], e["target"])) and all(tried[(e["source"],
+                                                                        e["target"])]))
+
+
+def _pm(xs: list[float], fmt: str = ".3f") -> str:
+    if not xs:
+        return "-"
+    sd = statistics.pstdev(xs) if len(xs) > 1 else 0.0
+    return f"{statistics.fmean(xs):{fmt}} ± {sd:{fmt}}"
+
+
+def collect(seeds: list[int], variants: list[str], runs: Path) -> list[dict[str, Any]]:
+    """One row per task seed: the task's annotations and each variant's result."""
+    rows = []
+    for s in seeds:
+        task = generate_task(s)
+        row: dict[str, Any] = {"seed": s, "shape": task.shape, "variant": task.variant,
+                               "oracle_bound": task.oracle.bound,
+                               "only_refinement": task.oracle.only_refinement,
+                               "edges": len(task.graph.edges)}
+        for v in variants:
+            path = runs / task.name / f"{v}-seed0" / "result.json"
+            if not path.exists():
+                continue
+            res = read_json(path)
+            row[f"{v}_success"] = float(res["success_probability"])
+            row[f"{v}_env_steps"] = int(res["env_steps"])
+            row[f"{v}_wall_s"] = float(res["wall_time_s"])
+            if v == "autospec":
+                row["autospec_declined_edges"] = declined_edges(res)
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
+    groups = [(shape, [r for r in rows if r["shape"] == shape]) for shape in SHAPES]
+    groups = [(g, rs) for g, rs in groups if rs] + [("all", rows)]
+    head = ["shape", "tasks", "oracle bound"] + [f"{v} success" for v in variants] + \
+        [f"{v} env steps" for v in variants] + [f"{v} wall s" for v in variants]
+    lines = ["# Generated suite", "", note, "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, rs in groups:
+        cells = [name, str(len(rs)), _pm([r["oracle_bound"] for r in rs])]
+        for key, fmt in (("success", ".3f"), ("env_steps", ".0f"), ("wall_s", ".0f")):
+            cells += [_pm([r[f"{v}_{key}"] for r in rs if f"{v}_{key}" in r], fmt)
+                      for v in variants]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    if "autospec" in variants:
+        declined = sum(r.get("autospec_declined_edges", 0) for r in rows)
+        lines.append(f"- AutoSpec edges that ended with no successful rollout while every "
+                     f"operator declined: {declined} (over {len(rows)} tasks)")
+    if {"autospec", "dirl"} <= set(variants):
+        both = [r for r in rows if "autospec_success" in r and "dirl_success" in r]
+        below = [r["seed"] for r in both if r["autospec_success"] < r["dirl_success"]]
+        far = [r["seed"] for r in both if r["autospec_success"] < r["dirl_success"] - NOISE]
+        lines.append(f"- seeds where AutoSpec < DiRL: {len(below)} of {len(both)} "
+                     f"{below or ''}; by more than {NOISE}: {len(far)} {far or ''}")
+    lines += ["", "Per task:", "", "| seed | shape | oracle bound | only refinement | " +
+              " | ".join(variants) + " |", "|" + "---|" * (4 + len(variants))]
+    for r in rows:
+        lines.append(f"| {r['seed']} | {r['variant']} | {r['oracle_bound']:.2f} | "
+                     f"{'yes' if r['only_refinement'] else 'no'} | " +
+                     " | ".join(f"{r[f'{v}_success']:.3f}" if f"{v}_success" in r else "-"
+                                for v in variants) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(rows: list[dict[str, Any]]) -> str:
+    columns = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("seed", "shape"), k))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, columns)
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0-49", help="task seeds: '0-49', '0,2,5' (default 0-49)")
+    ap.add_argument("--variants", default="dirl,autospec")
+    ap.add_argument("--edge-budget", type=int, default=None,
+                    help="[search].edge_budget of every task (default: the default config's)")
+    ap.add_argument("--eval-episodes", type=int, default=None,
+                    help="[search].eval_episodes and final_episodes (default: the defaults)")
+    ap.add_argument("--backend", choices=["serial", "local", "ray"], default="serial")
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--out", default="runs/generated")
+    ap.add_argument("--note", default="", help="a sentence added to the results file")
+    ap.add_argument("--results", default=str(RESULTS / "generated"),
+                    help="writes RESULTS.md and RESULTS.csv")
+    args = ap.parse_args(argv)
+    seeds, variants = parse_seeds(args.seeds), parse_variants(args.variants)
+    search: dict[str, Any] = {}
+    if args.edge_budget is not None:
+        search["edge_budget"] = args.edge_budget
+    if args.eval_episodes is not None:
+        search["eval_episodes"] = search["final_episodes"] = args.eval_episodes
+    out = Path(args.out)
+    files = scenario_files(seeds, out / "scenarios", search)
+    run_sweep([str(p) for p in files], seeds=[0], variants=variants, backend=args.backend,
+              workers=args.workers, out_dir=out / "sweep", resume=(out / "sweep").exists(),
+              plots=False)
+    rows = collect(seeds, variants, out / "sweep")
+    config = ", ".join(f"{k} = {v}" for k, v in search.items()) or "none (all defaults)"
+    note = (f"{len(rows)} task seeds ({args.seeds}), run seed 0 each, variants "
+            f"{', '.join(variants)}; [search] overrides: {config}. Oracle bound: the best "
+            f"path of the original graph under greedy geodesic descent "
+            f"(`autospec.envs.tasks`). Success: end-to-end on the original specification."
+            + (f" {args.note}" if args.note else ""))
+    Path(args.results).parent.mkdir(parents=True, exist_ok=True)
+    Path(f"{args.results}.md").write_text(markdown(rows, variants, note))
+    Path(f"{args.results}.csv").write_text(to_csv(rows))
+    print(Path(f"{args.results}.md").read_text(), end="")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
