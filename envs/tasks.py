@@ -26,14 +26,19 @@ The distribution (``generate_task(seed)``):
   - ``combo``: ``(B1); (B2)`` — an ``or``, ``union`` or ``past`` block, then an ``avoid`` block
     or a one-leg chain from the first block's goal (names of the second block end in ``2``).
 
+  The blocks, the ``or`` variant, ``k`` and the chain's length are drawn once per seed, before
+  any layout, so that rejected draws do not bias them.
+
 * **Layout**: ``rows, cols`` uniform in 3..5; every door's width uniform in
   ``{1.5, 2, 2.5, 3}`` (centred); a random spanning tree of doors stays open (so the layout is
   always connected) and every other door is blocked with probability ``q ~ U[0.25, 0.5]``.
 * **Regions**: DiRL's 2x2 room centres (``{ centre = [r, c] }``), whole rooms (``union``), a
   box over two rooms (``past``'s ``MID``), a ball (``LAVA``). The start region ``START`` is the
   centre of a uniformly drawn room. Rooms of different regions differ.
-* **Horizon**: ``k`` (doors per feasible leg) is 2 for shapes with an ``avoid`` block, else 1
-  or 2; the edge horizon is ``10 k + 5 + U{0..3}`` steps (a door is 10 units from room centre
+* **Horizon**: ``k`` (doors per feasible leg) is 2 for shapes with an ``avoid`` block (the
+  detour), a ``past`` block (two rooms that share a wall cannot both be one door from a
+  third on a grid) or a crossed ``or`` (``M2`` must be ``k + 2`` doors from the start and
+  ``2 k`` at most), else 1 or 2; the edge horizon is ``10 k + 5 + U{0..3}`` steps (a door is 10 units from room centre
   to room centre, one unit per step at full speed); the task horizon is the edge horizon times
   the longest path's edges.
 * **Checks** (a draw that fails any is discarded and the next is drawn, up to
@@ -48,7 +53,8 @@ the share of start states (the start region for the source's edges, else uniform
 source vertex's region, free part) that greedy descent completes within the edge horizon,
 and the steps it needs; per path, the oracle chained along it (each edge from the previous
 one's arrivals) and the best of them (the *oracle bound*); whether every path has an
-infeasible edge (rate <= :data:`INFEASIBLE`), so that only a refinement can succeed.
+infeasible edge (the chained success is at most :data:`INFEASIBLE`), so that only a
+refinement can succeed.
 """
 
 from __future__ import annotations
@@ -121,10 +127,9 @@ class TaskOracle:
 
     @property
     def only_refinement(self) -> bool:
-        """Every path of the original graph has an infeasible edge."""
-        bad = set(self.infeasible_edges)
-        return all(any(f"{u}->{v}" in bad for u, v in zip(p.path, p.path[1:]))
-                   for p in self.paths)
+        """No path of the original graph succeeds from more than :data:`INFEASIBLE` of the
+        start states: on every path some edge fails from where the path arrives."""
+        return self.bound <= INFEASIBLE
 
     def to_dict(self) -> dict[str, Any]:
         return {"bound": self.bound, "best_path": list(self.best_path or ()),
@@ -251,6 +256,8 @@ class _Draft:
     layout: RoomsLayout
     hops: dict[Room, dict[Room, int]]
     k: int
+    crossed: bool = False
+    """an ``or`` block is the crossed variant"""
     regions: dict[str, Region] = field(default_factory=dict)
     toml: dict[str, str] = field(default_factory=dict)
     used: set[Room] = field(default_factory=set)
@@ -299,8 +306,7 @@ def _chain(rng, draft: _Draft, start: Room, start_name: str, suffix: str,
 
 def _or(rng, draft: _Draft, start: Room, start_name: str,
         suffix: str) -> tuple[str, Room, str, str] | None:
-    k, d, free = draft.k, draft.d, draft.free()
-    crossed = bool(rng.random() < 0.5)
+    k, d, free, crossed = draft.k, draft.d, draft.free(), draft.crossed
     options = [(m1, m2, g) for m1 in free if d(start, m1) <= k
                for g in free if g != m1 and d(m1, g) >= k + 2
                for m2 in free if m2 not in (m1, g) and d(m2, g) <= k
@@ -401,27 +407,39 @@ _BLOCKS = {"or": _or, "avoid": _avoid, "union": _union, "past": _past}
 
 
 # ------------------------------------------------------------------------------ drawing
-def _draw(rng: np.random.Generator, shape: str) -> tuple[_Draft, str, str] | None:
-    """One draw of a task of ``shape`` (None when the layout does not admit it)."""
-    layout = _draw_layout(rng)
-    has_avoid = shape == "avoid"
+@dataclass(frozen=True)
+class _Plan:
+    """What a seed draws once, before the layouts (so that rejected draws bias none of it)."""
+
+    blocks: tuple[str, ...]
+    k: int
+    crossed: bool
+    legs: int
+
+
+def _plan(rng: np.random.Generator, shape: str) -> _Plan:
     if shape == "combo":
-        first = str(rng.choice(["or", "union", "past"]))
-        second = str(rng.choice(["avoid", "chain"]))
-        has_avoid = second == "avoid"
-        blocks = [first, second]
+        blocks = (str(rng.choice(["or", "union", "past"])), str(rng.choice(["avoid", "chain"])))
     else:
-        blocks = [shape]
-    k = 2 if has_avoid else int(rng.integers(1, 3))
-    draft = _Draft(layout, _hops(layout), k)
+        blocks = (shape,)
+    crossed = bool(rng.random() < 0.5)
+    needs_two = {"avoid", "past"} & set(blocks) or (crossed and "or" in blocks)
+    k = 2 if needs_two else int(rng.integers(1, 3))
+    return _Plan(blocks, k, crossed, int(rng.integers(2, 4)))
+
+
+def _draw(rng: np.random.Generator, plan: _Plan) -> tuple[_Draft, str, str] | None:
+    """One draw of a task of ``plan`` (None when the layout does not admit it)."""
+    layout = _draw_layout(rng)
+    blocks, k = plan.blocks, plan.k
+    draft = _Draft(layout, _hops(layout), k, plan.crossed)
     start = _pick(rng, _rooms(layout))
     draft.centre("START", start)
     parts, cur, cur_name, labels = [], start, "START", []
     for i, block in enumerate(blocks):
         suffix = "" if i == 0 else str(i + 1)
         if block == "chain":
-            legs = int(rng.integers(2, 4)) if len(blocks) == 1 else 1
-            out = _chain(rng, draft, cur, cur_name, suffix, legs)
+            out = _chain(rng, draft, cur, cur_name, suffix, plan.legs if len(blocks) == 1 else 1)
         else:
             out = _BLOCKS[block](rng, draft, cur, cur_name, suffix)
         if out is None:
@@ -500,12 +518,13 @@ def generate_task(seed: int) -> GeneratedTask:
 def _generate(seed: int) -> GeneratedTask:
     rng = np.random.default_rng(seed)
     shape = SHAPES[seed % len(SHAPES)]
+    plan = _plan(rng, shape)
     for draws in range(1, MAX_DRAWS + 1):
-        drawn = _draw(rng, shape)
+        drawn = _draw(rng, plan)
         if drawn is None:
             continue
         draft, formula, variant = drawn
-        horizon = 10 * draft.k + 5 + int(rng.integers(0, 4))
+        horizon = 10 * plan.k + 5 + int(rng.integers(0, 4))
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         if not _passes(draft, horizon, gen):
             continue

@@ -43,6 +43,7 @@ def test_a_layout_with_a_walled_in_room_is_not_connected():
 
 def test_every_shape_appears_over_seeds_0_to_49_and_each_generates():
     assert {generate_task(s).shape for s in ONE_PER_SHAPE} == set(SHAPES)
+    assert generate_task(5).variant.count("+") == 1                # a combination
     assert {SHAPES[s % len(SHAPES)] for s in range(50)} == set(SHAPES)
     for s in ONE_PER_SHAPE:
         assert layout_connected(generate_task(s).layout)
@@ -80,6 +81,8 @@ def test_the_shapes_have_the_oracle_properties_they_are_drawn_for():
     assert "M1->GOAL" in or_task.oracle.infeasible_edges
     assert or_task.oracle.edges["start->M1"].rate >= 0.95
     assert 0.2 <= past.oracle.edges["MID->GOAL"].rate <= 0.8
+    assert past.oracle.only_refinement
+    assert or_task.oracle.only_refinement == (or_task.variant == "or(crossed)")
 
 
 def test_generated_n_loads_as_a_scenario_and_its_graph_compiles():
