@@ -110,3 +110,33 @@ def test_a_bad_generated_name_is_a_clear_error(name):
     with pytest.raises(SpecError, match="generated:<seed>"):
         load_scenario(name)
     assert generated_seed("or_refine") is None
+
+
+def test_the_oracle_goes_round_the_lava_on_the_straight_way():
+    task = generate_task(2)                             # an avoid task
+    assert task.shape == "avoid"
+    lay, graph = task.layout, task.graph
+    (edge,) = graph.edges
+    lava = task.regions["LAVA"]
+    with _one_thread():
+        starts = free_starts(lay, task.regions["START"], 32, torch.Generator().manual_seed(0))
+        run = edge_oracle(lay.free_boxes(), rooms_dynamics(lay), starts,
+                          graph.target_region(edge), edge.safety, task.edge_horizon,
+                          record=True)
+    assert run.rate >= 0.95
+    assert not lava.contains(run.trajectory.reshape(-1, 2)).any()
+    # the lava lies on the straight line from the start room's centre to the goal's
+    a = torch.tensor(task.regions["START"].lo) + 1.0
+    b = torch.tensor(task.regions["GOAL"].lo) + 1.0
+    line = a + torch.linspace(0, 1, 200)[:, None] * (b - a)
+    assert lava.contains(line).any()
+
+
+def test_show_draws_a_generated_task_with_the_oracle(tmp_path, capsys):
+    from autospec.cli import main
+
+    assert main(["show", "generated:2", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "best path start -> GOAL" in out and "start->GOAL:" in out
+    assert (tmp_path / "oracle.png").stat().st_size > 0
+    assert (tmp_path / "layout.png").exists()
