@@ -136,6 +136,7 @@ def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
     yield graph.to_mermaid()
     for path in _save(scenario_figure_set(scenario), out).values():
         yield f"wrote {path}"
+    yield from _show_generated(scenario, out)
 
 
 def scenario_figure_set(scenario: "Scenario") -> dict[str, "Figure"]:
@@ -145,6 +146,21 @@ def scenario_figure_set(scenario: "Scenario") -> dict[str, "Figure"]:
     if world.draw is not None:
         figures["layout"] = _world_panel(world, scenario, None, title=scenario.name)
     return figures
+
+
+def _show_generated(scenario: "Scenario", out: Path) -> Iterable[str]:
+    """For a generated task (``generated:<seed>``): the oracle's annotations and paths."""
+    from autospec.envs.tasks import generate_task, generated_seed, oracle_lines
+
+    task_seed = generated_seed(scenario.source)
+    if task_seed is None:
+        return
+    from autospec.envs.plotting import plot_task_oracle, save_figure
+
+    task = generate_task(task_seed)
+    yield from oracle_lines(task)
+    save_figure(plot_task_oracle(task), out / "oracle.png")
+    yield f"wrote {out / 'oracle.png'}"
 
 
 def compare_runs(dirs: list[Path], out: Path) -> list[Path]:

@@ -18,7 +18,9 @@ Schema 1:
   checkpoints on resumes (not in ``env_steps``); ``wall_time_s`` (float): seconds over all
   sessions; ``sessions`` (int): processes that worked on the run;
 * ``path`` (list of vertices or null), ``path_probability_estimate`` (float): the chosen path
-  and the product of its edges' estimates;
+  and the product of its edges' estimates; ``candidates`` (list of ``{"path", "refined",
+  "success_probability"}``): every complete path the search offered, judged end to end (the
+  best is ``path``);
 * ``edges``, ``refinements`` (lists of records), ``soundness``, ``final_evaluation``
   (objects): the search's account (see ``autospec.search`` and ``autospec.refine``);
 * ``retrained_checkpoints`` (list of ``{"file", "reason"}``): checkpoints found broken on a
@@ -78,6 +80,7 @@ class RunResult:
     retrained_checkpoints: list[dict[str, str]] = field(default_factory=list)
     path: list[str] | None = None
     path_probability_estimate: float = 0.0
+    candidates: list[dict[str, Any]] = field(default_factory=list)
     edges: list[dict[str, Any]] = field(default_factory=list)
     refinements: list[dict[str, Any]] = field(default_factory=list)
     soundness: dict[str, Any] | None = None

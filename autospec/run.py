@@ -24,7 +24,6 @@ process is refused (:class:`RunLockedError`).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -38,7 +37,7 @@ from autospec.outcome import RunOutcome
 from autospec.progress import SearchProgress
 from autospec.result import ResultError, RunResult
 from autospec.scenario import Scenario
-from autospec.search import EdgeRecord, RefinementAttempt, Search
+from autospec.search import EdgeRecord, RefinementAttempt, Search, path_estimate
 from autospec.tracking import edge_metrics
 from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
@@ -60,13 +59,6 @@ class RunMismatchError(RunExistsError):
 
 class RunLockedError(RunExistsError):
     """Another process is writing a run into the same folder right now."""
-
-
-def _path_probability(path: tuple[str, ...] | None, outcomes: dict) -> float:
-    """Product of the chosen path's edge success estimates (0 without a path)."""
-    if path is None:
-        return 0.0
-    return math.prod(outcomes[(u, v)].p for u, v in zip(path, path[1:]))
 
 
 def _soundness(search: Search, composed: ComposedResult | None) -> dict[str, Any]:
@@ -264,19 +256,26 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
     finally:
         if bar is not None:
             bar.close()
-    atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
 
-    composed = None
-    if final.path is not None:
-        policies = {k: o.actor for k, o in final.outcomes.items()}
+    composed, judged, judge_steps = None, [], 0
+    for cand in search.candidates or [final]:       # the best candidate path, end to end
+        if cand.path is None:
+            continue
+        policies = {k: o.actor for k, o in cand.outcomes.items()}
         gen = torch.Generator().manual_seed(seed * 7919 + 17)
-        composed = evaluate_composed(world, final.graph, final.path, policies, scenario.spec,
-                                     config.final_episodes, gen)
-        log(f"composed policy along {' -> '.join(final.path)}: success "
-            f"{composed.success_probability:.3f} [{composed.success_ci95[0]:.2f}, "
-            f"{composed.success_ci95[1]:.2f}] on the original specification")
+        ev = evaluate_composed(world, cand.graph, cand.path, policies, scenario.spec,
+                               config.final_episodes, gen)
+        judge_steps += ev.env_steps
+        judged.append({"path": list(cand.path), "refined": cand.graph is not graph,
+                       "success_probability": ev.success_probability})
+        log(f"composed policy along {' -> '.join(cand.path)}: success "
+            f"{ev.success_probability:.3f} [{ev.success_ci95[0]:.2f}, "
+            f"{ev.success_ci95[1]:.2f}] on the original specification")
+        if composed is None or ev.success_probability > composed.success_probability:
+            composed, final = ev, cand
+    atomic_write_json(out / "graph_refined.json", final.graph.to_dict())
     now = save_totals()
-    env_steps = search.cache.env_steps + (composed.env_steps if composed else 0)
+    env_steps = search.cache.env_steps + judge_steps
 
     soundness = _soundness(search, composed)
     result = RunResult(
@@ -286,8 +285,8 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
         env_steps=env_steps, wall_time_s=now["wall_time_s"],
         reload_eval_steps=now["reload_eval_steps"], sessions=now["sessions"],
         retrained_checkpoints=list(search.cache.retrained),
-        path=list(final.path) if final.path else None,
-        path_probability_estimate=_path_probability(final.path, final.outcomes),
+        path=list(final.path) if final.path else None, candidates=judged,
+        path_probability_estimate=path_estimate(final.path, final.outcomes),
         edges=[r.to_dict() for r in search.edge_records.values()],
         refinements=[a.to_dict() for a in search.refinements],
         soundness=soundness,

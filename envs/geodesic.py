@@ -228,6 +228,10 @@ class Descent:
     """``[n]`` long: the step that reached it (``-1`` where none did)"""
     violated: torch.Tensor
     """``[n]`` bool: a state outside the safety region was entered first"""
+    final: torch.Tensor | None = None
+    """``[n, 2]``: where each descent stopped (the arrival state where ``reached``)"""
+    trajectory: torch.Tensor | None = None
+    """``[n, T + 1, 2]`` states from the start on (``record=True``; frozen once stopped)"""
 
     @property
     def rate(self) -> float:
@@ -236,13 +240,14 @@ class Descent:
 
 def greedy_descent(field: GeodesicField, target: Region, safety: Region,
                    step: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-                   starts: torch.Tensor, horizon: int, *, headings: int = 32) -> Descent:
+                   starts: torch.Tensor, horizon: int, *, headings: int = 32,
+                   record: bool = False) -> Descent:
     """Follow the field downhill with the real dynamics: an oracle for "is this edge feasible?".
 
     Every step tries ``headings`` full-speed actions ``(1, theta)`` (``theta`` evenly spaced in
     ``[-1, 1)``, the rooms action convention) from every state in one batched ``step`` call and
     keeps the one whose end point has the smallest geodesic distance (a target state counts as
-    ``-inf``). It needs no learning, so when it reaches the target from most starts within the
+    ``-inf``, an unsafe one as ``inf``: the field's cells overlap the unsafe region's edge). It needs no learning, so when it reaches the target from most starts within the
     edge horizon and a learner does not, the edge is a learning failure, not an infeasible task.
 
     One batched ``step`` call per time step (a diagnostic: the loop runs over the horizon, not
@@ -250,6 +255,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
 
     :param step: batched dynamics ``(states [m, 2], actions [m, 2]) -> next states [m, 2]``.
     :param starts: ``[n, 2]`` start states in free space.
+    :param record: keep every state (:attr:`Descent.trajectory`, for pictures).
     """
     n = starts.shape[0]
     theta = torch.linspace(-1.0, 1.0, headings + 1)[:-1]
@@ -258,12 +264,14 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
     reached = torch.zeros(n, dtype=torch.bool)
     violated = torch.zeros(n, dtype=torch.bool)
     steps = torch.full((n,), -1, dtype=torch.long)
+    visited = [state] if record else []
     for t in range(horizon):
         live = ~(reached | violated)
         if not live.any():
             break
         cand = step(state.repeat_interleave(headings, dim=0), actions).reshape(n, headings, 2)
-        score = field(cand).double().masked_fill(target.robustness(cand) > 0, -math.inf)
+        score = field(cand).double().masked_fill(~(safety.robustness(cand) > 0), math.inf)
+        score = score.masked_fill(target.robustness(cand) > 0, -math.inf)
         nxt = cand[torch.arange(n), score.argmin(dim=1)]
         state = torch.where(live[:, None], nxt, state)
         bad = live & ~(safety.robustness(state) > 0)
@@ -271,4 +279,7 @@ def greedy_descent(field: GeodesicField, target: Region, safety: Region,
         violated |= bad
         reached |= good
         steps[good] = t + 1
-    return Descent(reached, steps, violated)
+        if record:
+            visited.append(state)
+    return Descent(reached, steps, violated, state,
+                   torch.stack(visited, dim=1) if record else None)
