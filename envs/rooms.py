@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -231,10 +232,20 @@ def rooms_step(state: torch.Tensor, action: torch.Tensor, tables: LayoutTensors,
     shape = state.shape
     s = state.reshape(-1, 2).to(torch.float32)
     a = action.reshape(-1, 2).to(torch.float32)
-    fn = _compiled_step_columns() if compiled else _step_columns
-    nx, ny = fn(s[:, 0].contiguous(), s[:, 1].contiguous(), a[:, 0].contiguous(),
-                a[:, 1].contiguous(), tables.gaps_flat, tables.period, tables.room_size,
-                tables.wall, tables.cols)
+    args = (s[:, 0].contiguous(), s[:, 1].contiguous(), a[:, 0].contiguous(),
+            a[:, 1].contiguous(), tables.gaps_flat, tables.period, tables.room_size,
+            tables.wall, tables.cols)
+    if not compiled:
+        nx, ny = _step_columns(*args)
+    else:
+        try:
+            nx, ny = _compiled_step_columns()(*args)
+        except Exception as e:  # noqa: BLE001 - any compiler failure leaves the same dynamics
+            _COMPILED["step"] = _step_columns
+            warnings.warn(f"torch.compile of the rooms dynamics failed ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0][:200]}); stepping with the eager dynamics, "
+                          f"which take the same decisions", RuntimeWarning, stacklevel=2)
+            nx, ny = _step_columns(*args)
     return torch.view_as_real(torch.complex(nx, ny)).reshape(shape)
 
 

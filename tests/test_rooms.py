@@ -9,6 +9,9 @@ interval-cover test of the segment against the free rectangles.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -339,27 +342,54 @@ def test_no_rollout_passes_through_a_wall(layout, seed, drift):
                               f"{want[refused][wrongly][0]}"
 
 
+_COMPILED_CHECK = """
+import numpy as np, torch
+from test_rooms import SIXTEEN_ROOMS, layout_tensors, ref_free, ref_rects, rooms_step, sample_free
+layout, n = SIXTEEN_ROOMS, 512
+gen = torch.Generator().manual_seed(3)
+tables, rects = layout_tensors(layout), ref_rects(layout)
+s = sample_free(layout, n, gen)
+for _ in range(25):
+    a = torch.rand(n, 2, generator=gen) * 2 - 1
+    eager = rooms_step(s, a, tables)
+    fast = rooms_step(s, a, tables, compiled=True)
+    moved_e, moved_f = (eager != s).any(-1), (fast != s).any(-1)
+    assert (moved_e != moved_f).sum() <= 1   # decisions differ only on segments grazing a corner
+    both = moved_e & moved_f
+    assert torch.allclose(fast[both], eager[both], atol=1e-5)
+    S, E = s.double().numpy(), fast.double().numpy()
+    t = np.linspace(0.0, 1.0, 33)[None, :, None]
+    assert ref_free(S[:, None] + t * (E - S)[:, None], rects).all()
+    s = fast
+print("compiled ok")
+"""
+
+
 def test_compiled_dynamics_agree_with_eager_and_stay_sound():
     """The torch.compile-d dynamics take the same decisions as eager (end points equal up to
-    float32 cos/sin rounding) and never step through a wall (one compile, ~10-30 s)."""
-    layout, n = SIXTEEN_ROOMS, 512
-    gen = torch.Generator().manual_seed(3)
-    tables = layout_tensors(layout)
-    rects = ref_rects(layout)
-    s = sample_free(layout, n, gen)
-    for _ in range(25):
-        a = torch.rand(n, 2, generator=gen) * 2 - 1
-        eager = rooms_step(s, a, tables)
+    float32 cos/sin rounding) and never step through a wall. In a fresh process, with
+    warnings as errors, so that the eager fallback cannot stand in for the compiler (one
+    compile, ~10-30 s)."""
+    proc = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", _COMPILED_CHECK],
+                          cwd=Path(__file__).parent, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "compiled ok" in proc.stdout, proc.stderr[-3000:]
+
+
+def test_a_failing_compiler_falls_back_to_the_eager_dynamics_with_a_warning(monkeypatch):
+    from autospec.envs import rooms
+
+    def broken(*args):
+        raise RuntimeError("no C++ compiler in this process")
+
+    monkeypatch.setitem(rooms._COMPILED, "step", broken)
+    tables = layout_tensors(NINE_ROOMS)
+    gen = torch.Generator().manual_seed(0)
+    s = sample_free(NINE_ROOMS, 64, gen)
+    a = torch.rand(64, 2, generator=gen) * 2 - 1
+    with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler in this process"):
         fast = rooms_step(s, a, tables, compiled=True)
-        moved_e, moved_f = (eager != s).any(-1), (fast != s).any(-1)
-        # decisions may only differ on segments grazing a wall corner (none in practice)
-        assert (moved_e != moved_f).sum() <= 1
-        both = moved_e & moved_f
-        assert torch.allclose(fast[both], eager[both], atol=1e-5)
-        S, E = s.double().numpy(), fast.double().numpy()
-        t = np.linspace(0.0, 1.0, 33)[None, :, None]
-        assert ref_free(S[:, None] + t * (E - S)[:, None], rects).all()
-        s = fast
+    assert torch.equal(fast, rooms_step(s, a, tables))
+    assert rooms._COMPILED["step"] is rooms._step_columns   # the next call goes eager directly
 
 
 # ---------------------------------------------------------------------- the env
