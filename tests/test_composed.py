@@ -1,0 +1,126 @@
+"""The composed policy: stages keep their edges' horizons, and end to end it scores what the
+path estimate (the product of its edges' evaluations) predicts."""
+
+import math
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+
+from autospec.composed import ComposedPolicy, Stage, path_horizon
+from autospec.envs.point3d import Point3DEnv
+from autospec.envs.samplers import FixedSampler
+from autospec.run import run_scenario
+from autospec.scenario import parse_scenario
+from autospec.specs import Box
+from autospec.trainers.evaluate import wilson_interval
+
+
+class _Constant(torch.nn.Module):
+    """Always the same action (a scripted edge policy)."""
+
+    def __init__(self, action: list[float]) -> None:
+        super().__init__()
+        self.register_buffer("action", torch.tensor(action))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.action.expand(*observation.shape[:-1], -1).clone()
+
+
+def _constant(action: list[float]) -> TensorDictModule:
+    return TensorDictModule(_Constant(action), in_keys=["observation"], out_keys=["action"])
+
+
+START = torch.tensor([0.0, -0.10, 0.15])
+NEAR = Box((-0.15, -0.01, 0.0), (0.15, 0.15, 0.3))   # 2 steps of +y from START
+FAR = Box((-0.2, 0.12, -0.1), (0.2, 0.2, 0.4))      # 3 more steps of +y
+
+
+def _run(horizons: tuple[int | None, int | None], steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    env = Point3DEnv(4, start_sampler=FixedSampler(START), seed=0)
+    up = _constant([0.0, 1.0, 0.0])
+    stages = [Stage.of(up, NEAR, 3, horizon=horizons[0]), Stage.of(up, FAR, 3, horizon=horizons[1])]
+    policy = ComposedPolicy(stages, 3)
+    policy.reset()
+    with torch.no_grad():
+        ro = env.rollout(steps, policy, break_when_any_done=False)
+    return ro["stage"][0], ro["next", "state"][0]
+
+
+def test_a_stage_that_reaches_its_target_in_its_horizon_hands_over_and_completes_the_path():
+    stage, states = _run((2, 3), 6)
+    assert stage.tolist() == [0, 0, 1, 1, 1, 2]
+    assert FAR.contains(states[4:5]).all()
+
+
+def test_a_stage_that_spends_its_horizon_gives_up_and_stands_still():
+    stage, states = _run((2, 2), 6)
+    assert stage.tolist() == [0, 0, 1, 1, 3, 3]          # 3 = gave up (k + 1)
+    assert torch.equal(states[3], states[5])              # the zero action from then on
+    assert not FAR.contains(states).any()
+
+
+def test_a_stage_without_a_horizon_runs_until_it_arrives():
+    stage, _ = _run((None, None), 6)
+    assert stage.tolist() == [0, 0, 1, 1, 1, 2]
+    assert path_horizon([Stage.of(None, NEAR, 3, horizon=None)]) is None
+    assert path_horizon([Stage.of(None, NEAR, 3, horizon=2), Stage.of(None, FAR, 3, horizon=3)]) == 5
+
+
+def test_a_stage_horizon_must_be_a_positive_int():
+    with pytest.raises(ValueError, match="horizon"):
+        Stage.of(None, NEAR, 3, horizon=0)
+
+
+# The point3d twin of panda_wall, as plain DiRL: START -> RED straight ahead, RED -> GREEN only
+# from the part of RED near the gap within its 3 steps. The task horizon (12) is longer than
+# the path's 6 steps, so a composed policy that let RED -> GREEN run on would beat the estimate.
+TWIN = """
+name = "panda_wall_point3d"
+[env]
+kind = "point3d"
+start = "START"
+wall = [[-0.15, 0.14, 0.29], [-0.14, 0.15, 0.3]]   # out of the way: the horizon limits
+edge_horizon = 3
+task_horizon = 12
+[regions]
+START = { box = [[-0.12, -0.10, 0.14], [0.12, -0.06, 0.18]] }
+RED = { box = [[-0.14, 0.0, 0.10], [0.14, 0.04, 0.22]] }
+GREEN = { box = [[0.09, 0.09, 0.10], [0.14, 0.14, 0.22]] }
+[spec]
+formula = "(achieve RED ensuring !WALL); (achieve GREEN ensuring !WALL)"
+[search]
+edge_budget = 8192
+eval_episodes = 512
+final_episodes = 1024
+refine = false
+[train]
+preset = "fast"
+num_envs = 256
+frames_per_batch = 2048
+minibatch_size = 512
+reward_scale = 1.0
+"""
+
+
+@pytest.mark.slow
+def test_the_composed_policy_scores_the_path_estimate_on_the_point3d_twin_of_panda_wall(tmp_path):
+    out = run_scenario(parse_scenario(TWIN, "twin.toml"), seed=0, out_dir=tmp_path,
+                       log=lambda s: None)
+    res = out.result
+    assert res["path"] == ["start", "RED", "GREEN"]
+    edges = [e for e in res["edges"] if e["status"] == "learned"]
+    estimate = res["path_probability_estimate"]
+    assert 0.05 < estimate < 0.95                  # neither edge trivial: the check can fail
+    lo = math.prod(e["success_ci95"][0] for e in edges)
+    hi = math.prod(e["success_ci95"][1] for e in edges)
+    c_lo, c_hi = res["success_ci95"]
+    assert c_lo <= hi and lo <= c_hi, (estimate, (lo, hi), res["success_probability"])
+    assert c_lo - 0.02 <= estimate <= c_hi + 0.02
+    final = res["final_evaluation"]
+    assert final["horizon"] == 6
+    first, both = final["stages_completed"]
+    k = final["episodes"]
+    assert both == round(res["success_probability"] * k)
+    p1 = edges[0]["success_probability"]
+    assert wilson_interval(first, k)[0] - 0.03 <= p1 <= wilson_interval(first, k)[1] + 0.03
