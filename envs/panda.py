@@ -196,6 +196,9 @@ class _PandaCopy:
         self.arm_joints = self.joints[:7]
         self.ee_link = int(self.robot.ee_link)
         self.n_substeps = int(self.sim.n_substeps)
+        # sorted contact pairs: otherwise their order follows memory addresses and the same
+        # seed and actions give different trajectories once the arm touches the table
+        self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self.params = params
         self.ws_lo = np.asarray(params.workspace.lo)
         self.ws_hi = np.asarray(params.workspace.hi)
