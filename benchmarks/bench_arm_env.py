@@ -6,8 +6,7 @@ For each N (panda_wall's wall, starts uniform over START, uniform random actions
 
 * ``in_process``    one ``PandaEnv(N)``: N PyBullet clients in this process, stepped in turn;
 * ``parallel_env``  ``torchrl.envs.ParallelEnv(N, PandaEnv(1))``: one client per worker
-  process, stepped at the same time (PyBullet releases the GIL only inside its own calls,
-  so separate processes are the way to use several cores).
+  process, the copies stepped at the same time on several cores.
 
 Each timing is a ``rollout(steps)`` with random actions and no resets after the first, the
 best of ``--repeats``; env creation is timed on its own. Prints a table and saves JSON
