@@ -5,6 +5,8 @@ import math
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 
 from autospec.composed import ComposedPolicy, Stage, path_horizon
@@ -65,6 +67,41 @@ def test_a_stage_without_a_horizon_runs_until_it_arrives():
     assert stage.tolist() == [0, 0, 1, 1, 1, 2]
     assert path_horizon([Stage.of(None, NEAR, 3, horizon=None)]) is None
     assert path_horizon([Stage.of(None, NEAR, 3, horizon=2), Stage.of(None, FAR, 3, horizon=3)]) == 5
+
+
+class _PerRow(torch.nn.Module):
+    """Fixed actions by position in the batch a stage is handed (copies move at varied speeds)."""
+
+    def __init__(self, actions: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("actions", actions)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.actions[: observation.shape[0]].clone()
+
+
+@settings(max_examples=25, deadline=None)
+@given(horizons=st.lists(st.integers(1, 4), min_size=1, max_size=3),
+       edges=st.lists(st.floats(-0.08, 0.14), min_size=3, max_size=3), seed=st.integers(0, 99))
+def test_no_copy_spends_more_than_a_stages_horizon_in_it_and_stages_only_move_on(
+        horizons: list[int], edges: list[float], seed: int) -> None:
+    n = 16
+    speeds = torch.rand(n, generator=torch.Generator().manual_seed(seed))
+    actions = torch.stack([torch.zeros(n), speeds, torch.zeros(n)], dim=1)
+    env = Point3DEnv(n, start_sampler=FixedSampler(START), seed=0)
+    stages = []
+    for h, y in zip(horizons, sorted(edges)):
+        policy = TensorDictModule(_PerRow(actions), in_keys=["observation"], out_keys=["action"])
+        stages.append(Stage.of(policy, Box((-0.2, y, -0.1), (0.2, 0.2, 0.4)), 3, horizon=h))
+    composed = ComposedPolicy(stages, 3)
+    composed.reset()
+    with torch.no_grad():
+        stage = env.rollout(sum(horizons) + 2, composed, break_when_any_done=False)["stage"]
+    k = len(stages)
+    for j, h in enumerate(horizons):
+        assert int((stage == j).sum(dim=1).max()) <= h
+    assert bool((stage[:, 1:] >= stage[:, :-1]).all())          # never back to an earlier stage
+    assert set(stage.unique().tolist()) <= set(range(k + 2))
 
 
 def test_a_stage_horizon_must_be_a_positive_int():
