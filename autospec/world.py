@@ -37,7 +37,8 @@ class World:
     edge_horizon: int = 20
     """steps allowed for one edge (DiRL: 20 in the rooms worlds)"""
     task_horizon: int = 150
-    """steps allowed for the whole task when the composed policy is evaluated"""
+    """steps allowed for the whole task by one policy (the monolithic baseline); the composed
+    policy gets the sum of its path's edge horizons instead (``autospec/composed.py``)"""
     regions: tuple[tuple[str, Region], ...] = ()
     """named regions of the world, for drawings"""
     draw: Callable[..., Any] | None = None
