@@ -80,6 +80,9 @@ class EdgeTask:
     reward: EdgeReward = EdgeReward()
     warm: WarmStart | None = None
     """start the learner from these weights (``train(..., init=warm.weights)``)"""
+    eval_start: StartSampler | None = None
+    """where the evaluation's episodes begin (default: ``start``); the search's hand-off
+    gives held-out arrival states of the previous edge (``autospec/search.py``)"""
 
     def key(self, learner: EdgeLearner, seed: int) -> str:
         h = hashlib.sha256()
@@ -91,15 +94,20 @@ class EdgeTask:
             parts.append(json.dumps(dataclasses.asdict(self.reward), sort_keys=True))
         if self.warm is not None:
             parts.append(f"warm:{self.warm.key}")
+        if self.eval_start is not None:
+            parts.append(f"eval:{sampler_fingerprint(self.eval_start)}")
         for part in parts:
             h.update(part.encode())
             h.update(b"|")
         return h.hexdigest()[:20]
 
-    def env_factory(self, world: World) -> Callable[[int], EnvBase]:
-        """``make_env(n)`` for learners and evaluation."""
+    def env_factory(self, world: World, *, evaluation: bool = False) -> Callable[[int], EnvBase]:
+        """``make_env(n)`` for learners (``evaluation=True``: for the evaluation, whose
+        episodes begin at ``eval_start`` when it is set)."""
+        start = self.eval_start if evaluation and self.eval_start is not None else self.start
+
         def make_env(n: int) -> EnvBase:
-            return make_edge_env(world.make_base_env(n), self.target, self.safety, self.start,
+            return make_edge_env(world.make_base_env(n), self.target, self.safety, start,
                                  self.horizon, reward=self.reward)
         return make_env
 
@@ -204,6 +212,7 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
     cannot be reached at all (:func:`unreachable_reason`) is not trained: its untrained policy
     is evaluated, so that the search and the refinement operators see real rollouts."""
     make_env = task.env_factory(world)
+    eval_env = task.env_factory(world, evaluation=True)
     probe = make_env(1)
     dims = env_dims(probe)
     probe.close()
@@ -218,7 +227,7 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
         if task.warm is not None:
             info["warm_start"] = task.warm.key
         wall = time.perf_counter() - t0
-        ev, deterministic, eval_steps = evaluate_best_mode(policy, make_env, eval_episodes,
+        ev, deterministic, eval_steps = evaluate_best_mode(policy, eval_env, eval_episodes,
                                                            generator=evaluation)
     else:                                   # no mode can succeed: one evaluation is enough
         with torch.random.fork_rng(devices=[]):
@@ -226,7 +235,7 @@ def learn_task(world: World, learner: EdgeLearner, task: EdgeTask, key: str, bud
             policy = learner.build_policy(*dims)
         steps, curve, info = 0, [], {"unreachable": unreachable}
         wall = time.perf_counter() - t0
-        ev = evaluate(policy, make_env, eval_episodes, generator=evaluation)
+        ev = evaluate(policy, eval_env, eval_episodes, generator=evaluation)
         deterministic, eval_steps = True, ev.env_steps
     return EdgeOutcome(key, policy, ev, steps, wall, curve, eval_steps, info=info,
                        deterministic=deterministic, dims=dims)
@@ -272,7 +281,7 @@ class EdgeCache:
         key = task.key(self.learner, self.seed)
         if key in self._memory:
             return self._memory[key]
-        make_env = task.env_factory(self.world)
+        make_env = task.env_factory(self.world, evaluation=True)
         outcome = self._load(key, make_env) if self.directory is not None else None
         if outcome is None:
             if self.pool is not None and key in self.pool:

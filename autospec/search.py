@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import torch
+
 from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart
 from autospec.envs.samplers import StartSampler, StateSetSampler
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
@@ -128,6 +130,20 @@ class RefinementAttempt:
                 "evidence": rec.get("evidence", {})}
 
 
+@dataclass(frozen=True, eq=False)
+class HandOff:
+    """Start states handed from one edge to the next: ``train`` (the previous edge's evaluation
+    arrivals) for the learner, ``held_out`` (those of an independent second evaluation) for the
+    evaluation. Judged on the states it was trained from, an edge looks better than it does
+    from the fresh arrivals of the composed run (``docs/results.md``)."""
+
+    train: StateSetSampler
+    held_out: StateSetSampler
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.train(n, generator)
+
+
 @dataclass
 class PassResult:
     """The outcome of one Dijkstra pass over one graph."""
@@ -165,13 +181,37 @@ class Search:
         self.refinements: list[RefinementAttempt] = []
         self._tried: set[str] = set()
         self._warm: dict[str, WarmStart] = {}
+        self._hand_offs: dict[str, StartSampler] = {}
+        """per edge task key: the start states its target vertex hands on (``_hand_off``)"""
         """per pass: the weights edges out of each reached vertex start from (warm_start)"""
 
     # ------------------------------------------------------------------ edges
     def _task(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
               warm: WarmStart | None) -> EdgeTask:
-        return EdgeTask(start, graph.target_region(edge), edge.safety, self.world.edge_horizon,
-                        self.world.edge_reward, warm if self.config.warm_start else None)
+        train, held_out = (start.train, start.held_out) if isinstance(start, HandOff) \
+            else (start, None)
+        return EdgeTask(train, graph.target_region(edge), edge.safety, self.world.edge_horizon,
+                        self.world.edge_reward, warm if self.config.warm_start else None,
+                        eval_start=held_out)
+
+    def _hand_off(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
+                  out: EdgeOutcome) -> StartSampler:
+        """The start states of the edges out of ``edge``'s target: its evaluation's arrivals to
+        learn from, and the arrivals of a second, independent evaluation to be judged on."""
+        from autospec.edges import edge_generator
+        from autospec.trainers.evaluate import evaluate
+
+        if out.key in self._hand_offs:
+            return self._hand_offs[out.key]
+        arrivals = StateSetSampler(out.evaluation.arrival_states)
+        make_env = self._task(graph, edge, start, None).env_factory(self.world, evaluation=True)
+        again = evaluate(out.actor, make_env, out.evaluation.n,
+                         generator=edge_generator(out.key, "hand-off"))
+        self.cache.env_steps += again.env_steps
+        handed = arrivals if again.successes == 0 else \
+            HandOff(arrivals, StateSetSampler(again.arrival_states))
+        self._hand_offs[out.key] = handed
+        return handed
 
     def _arrived(self, out: EdgeOutcome) -> WarmStart | None:
         """The warm start of the edges out of ``out``'s target (None without warm_start)."""
@@ -259,7 +299,7 @@ class Search:
                 if nd < dist.get(e.target, math.inf):
                     dist[e.target] = nd
                     parent[e.target] = e
-                    start[e.target] = StateSetSampler(out.evaluation.arrival_states)
+                    start[e.target] = self._hand_off(graph, e, start[u], out)
                     if (warm := self._arrived(out)) is not None:
                         self._warm[e.target] = warm
                     heapq.heappush(heap, (nd, e.target not in graph.finals, tick, e.target))
@@ -283,7 +323,7 @@ class Search:
             score *= out.p
             if out.evaluation.successes == 0:
                 return 0.0
-            sampler, warm = StateSetSampler(out.evaluation.arrival_states), self._arrived(out)
+            sampler, warm = self._hand_off(graph, e, sampler, out), self._arrived(out)
         return score
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
