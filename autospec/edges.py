@@ -1,6 +1,7 @@
 """Learning one edge task, with a cache keyed by what defines the task.
 
-An edge task is defined by its start states, its target region, its safety region, the
+An edge task is defined by its start states (and those of its evaluation), its target
+region, its safety region, the
 horizon, the learner (class and configuration), the run seed and — with warm starts — the
 edge whose policy its learner starts from. Two edges with the same
 definition — in two passes of the search, in two refinement candidates, or before and after
