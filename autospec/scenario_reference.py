@@ -25,7 +25,7 @@ dataclasses' field docstrings; edit those, then regenerate this file -->
 A scenario is one TOML file: the world (`[env]`), named regions (`[regions]`), the
 specification (`[spec]`), and the settings of the search (`[search]`), the edge learner
 (`[train]`) and the edge reward (`[reward]`). `autospec run FILE` runs it; shipped scenarios
-live in `benchmarks/scenarios/`.
+live in `autospec/scenarios/` (package data).
 
 Every value is checked when the file loads, before any training: an unknown key (with a
 "did you mean"), a wrong type or a value out of range is an error naming the file, the table

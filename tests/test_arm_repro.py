@@ -61,13 +61,13 @@ def _digest(outcome) -> tuple[str, float, list[float]]:
 
 @pytest.mark.slow
 def test_an_arm_edge_learned_in_a_worker_is_the_edge_learned_in_the_main_process():
-    from autospec.edges import EdgeOutcome, EdgeTask, learn_task
+    from autospec.edges import EdgeOutcome, EdgeTask, learn_payload, learn_task
     from autospec.pool import EdgePool
     from autospec.scenario import load_scenario
     from autospec.trainers.config import PPOConfig
     from autospec.trainers.ppo import PPOLearner
 
-    scenario = load_scenario(str(ROOT / "benchmarks" / "scenarios" / "panda_wall.toml"))
+    scenario = load_scenario("panda_wall")
     world = scenario.world()
     learner = PPOLearner(PPOConfig.preset("fast", num_envs=4, frames_per_batch=256,
                                           minibatch_size=64, reward_scale=1.0))
@@ -78,7 +78,7 @@ def test_an_arm_edge_learned_in_a_worker_is_the_edge_learned_in_the_main_process
     here = _digest(learn_task(world, learner, task, "edge", 512, 8))
     pool = EdgePool(scenario.world, learner, 1)
     try:
-        pool.submit(task, "edge", 512, 8)
+        pool.submit("edge", learn_payload, task, "edge", 512, 8)
         there = _digest(EdgeOutcome.from_payload(pool.take("edge"), learner))
     finally:
         pool.close()

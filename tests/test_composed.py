@@ -117,7 +117,7 @@ name = "panda_wall_point3d"
 [env]
 kind = "point3d"
 start = "START"
-wall = [[-0.15, 0.14, 0.29], [-0.14, 0.15, 0.3]]   # out of the way: the horizon limits
+wall_box = [[-0.15, 0.14, 0.29], [-0.14, 0.15, 0.3]]   # out of the way: the horizon limits
 edge_horizon = 3
 task_horizon = 12
 [regions]
