@@ -1,6 +1,8 @@
 """The `autospec` command line: help, scenario errors, `show`."""
 
+import numpy as np
 import pytest
+from matplotlib.image import imread
 
 from autospec.cli import main
 
@@ -23,8 +25,10 @@ def test_unknown_scenario_is_a_clear_error(command, capsys):
 def test_show_draws_graph_and_layout(tmp_path, capsys):
     assert main(["show", "or_refine", "--out", str(tmp_path)]) == 0
     assert "flowchart LR" in capsys.readouterr().out
-    assert (tmp_path / "graph.png").stat().st_size > 5_000
-    assert (tmp_path / "layout.png").stat().st_size > 5_000
+    for name in ("graph.png", "layout.png"):       # what they show: tests/test_plots.py
+        img = imread(tmp_path / name)
+        assert img.ndim == 3 and min(img.shape[:2]) > 200, name
+        assert len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 20, name  # not blank
 
 
 def test_bad_worker_counts_are_refused_before_any_work(tmp_path, capsys):

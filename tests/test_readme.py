@@ -45,3 +45,12 @@ def test_the_own_torchrl_loop_block_trains_and_feeds_the_operators(tmp_path):
     assert rates, out
     operators = re.findall(r"^(reach|avoid|seq|add|past|or) (?:declined|proposes)", out, re.M)
     assert operators, out
+
+
+def test_the_search_quickstart_runs_on_a_tiny_scenario(tmp_path):
+    (block,) = [b for b in python_blocks("Quickstart: Python") if "run_scenario(" in b]
+    tiny = Path(__file__).parent / "data" / "tiny.toml"
+    assert 'load_scenario("or_refine")' in block
+    out = run(block.replace('load_scenario("or_refine")', f"load_scenario({str(tiny)!r})"),
+              tmp_path)
+    assert re.search(r"^[01]\.[0-9]+ (None|\()", out, re.M), out   # success, then the path
