@@ -1,9 +1,11 @@
 """Clipped PPO for one edge task, built from TorchRL parts.
 
 ``ProbabilisticActor`` (TanhNormal on ``[-1, 1]^A``) + ``ValueOperator``, ``GAE``,
-``ClipPPOLoss``, a ``Collector`` over the batched edge env and a ``ReplayBuffer`` with
-``SamplerWithoutReplacement`` for the minibatch epochs. The update loop is
-:meth:`PPOLearner.train`; the configuration (and its presets) is :class:`PPOConfig`.
+``ClipPPOLoss`` and a ``Collector`` over the batched edge env. The minibatch epochs index the
+flat batch by a fresh permutation per epoch (:class:`MinibatchSampler`: the draws of torchrl's
+``SamplerWithoutReplacement``, without a ``ReplayBuffer`` round trip), and Adam is the fused
+one. The update loop is :meth:`PPOLearner.train`; the configuration (and its presets) is
+:class:`PPOConfig`.
 
 Example::
 
@@ -16,14 +18,12 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.data.replay_buffers import SamplerWithoutReplacement
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
@@ -40,9 +40,40 @@ from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_device, en
                        seeded_env, seeded_torch)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
-           "SuccessTracker", "Clock", "ACTIVATIONS"]
+           "SuccessTracker", "Clock", "ACTIVATIONS", "MinibatchSampler", "DirectWriteModule",
+           "DirectWriteValue", "make_adam"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+class _DirectWrite:
+    """Writes a module's output tensors straight into the tensordict.
+
+    ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which for a plain
+    tensor returns it unchanged but first calls ``importlib.util.find_spec("pandas")`` (a
+    ``sys.path`` scan, tensordict 0.14): about a tenth of a small-MLP PPO update.
+    """
+
+    def _write_to_tensordict(self, tensordict: TensorDictBase, tensors, tensordict_out=None,
+                             out_keys=None) -> TensorDictBase:
+        if tensordict_out is not None or self.inplace is not True or not all(
+                isinstance(t, torch.Tensor) for t in tensors):
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        out_keys = self.out_keys_source if out_keys is None else out_keys
+        if len(tensors) != len(out_keys):
+            raise RuntimeError(f"{len(tensors)} tensors for the out_keys {out_keys}")
+        for key, tensor in zip(out_keys, tensors):
+            if key != "_":
+                tensordict.set(key, tensor)
+        return tensordict
+
+
+class DirectWriteModule(_DirectWrite, TensorDictModule):
+    """A ``TensorDictModule`` without the per-output ``from_any`` cost (see ``_DirectWrite``)."""
+
+
+class DirectWriteValue(_DirectWrite, ValueOperator):
+    """A ``ValueOperator`` without the per-output ``from_any`` cost (see ``_DirectWrite``)."""
 
 
 SCALER_BUFFERS = ("loc", "half_width")
@@ -99,8 +130,8 @@ def make_actor(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (64,
         net[-1].weight.mul_(0.01)
         net[-1].bias.zero_()
     layers = [ObservationScaler(obs_dim, obs_bounds)] if normalize else []
-    module = TensorDictModule(nn.Sequential(*layers, net, NormalParamExtractor()),
-                              in_keys=["observation"], out_keys=["loc", "scale"])
+    module = DirectWriteModule(nn.Sequential(*layers, net, NormalParamExtractor()),
+                               in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
                               distribution_class=TanhNormal,
                               distribution_kwargs={"low": -bound, "high": bound},
@@ -116,7 +147,37 @@ def make_value(obs_dim: int, hidden_sizes: Sequence[int] = (64, 64),
               activation_class=ACTIVATIONS[activation])
     if normalize:
         net = nn.Sequential(ObservationScaler(obs_dim, obs_bounds), net)
-    return ValueOperator(net, in_keys=["observation"])
+    return DirectWriteValue(net, in_keys=["observation"])
+
+
+class MinibatchSampler:
+    """Minibatch indices of a flat batch of ``n`` transitions, epoch by epoch without
+    replacement: the index stream of torchrl's ``ReplayBuffer`` with
+    ``SamplerWithoutReplacement`` (``drop_last=False``) over a storage of ``n`` items.
+
+    Like that sampler it draws with ``torch.randperm`` from torch's global RNG, the first
+    permutation on first use and the next one when the last minibatch of an epoch is handed
+    out (so the global RNG advances at the same points and training stays bit-identical to the
+    buffer path).
+    """
+
+    def __init__(self, n: int, batch_size: int) -> None:
+        self.n, self.batch_size = n, batch_size
+        self._pending: torch.Tensor | None = None
+
+    def epoch(self) -> Iterator[torch.Tensor]:
+        """The minibatch index tensors of one pass over the batch."""
+        perm = self._pending if self._pending is not None else torch.randperm(self.n)
+        chunks = perm.split(self.batch_size)
+        for i, chunk in enumerate(chunks):
+            if i == len(chunks) - 1:
+                self._pending = torch.randperm(self.n)
+            yield chunk
+
+
+def make_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam as the learners use it: the fused kernel (one call for all parameters)."""
+    return torch.optim.Adam(params, lr=lr, fused=False)
 
 
 class SuccessTracker:
@@ -238,9 +299,8 @@ class PPOLearner:
                               entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff,
                               critic_coeff=cfg.critic_coeff, loss_critic_type="smooth_l1",
                               normalize_advantage=cfg.normalize_advantage, functional=False)
-        optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
-        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch, device=device),
-                              sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch_size)
+        optim = make_adam(loss_fn.parameters(), cfg.lr)
+        sampler = MinibatchSampler(cfg.frames_per_batch, cfg.minibatch_size)
         n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
         collector = make_collector(env, actor, device, frames_per_batch=cfg.frames_per_batch,
                                    total_frames=n_batches * cfg.frames_per_batch)
@@ -263,7 +323,7 @@ class PPOLearner:
                 # stuck in a local optimum that never succeeds: fresh weights, same env
                 actor.load_state_dict(self.build_policy(obs_dim, action_dim, bounds).state_dict())
                 critic.load_state_dict(self._critic(obs_dim, bounds).state_dict())
-                optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.lr)
+                optim = make_adam(loss_fn.parameters(), cfg.lr)
                 restarts, last_success = restarts + 1, env_steps
             _report(curve[-1], actor, self.on_batch, bar, clock, home)
             if tracker.reached(cfg.early_stop_from):
@@ -289,10 +349,10 @@ class PPOLearner:
                 data = data.to(device)
             with torch.no_grad():
                 gae(data)                                   # "advantage", "value_target"
-            buffer.extend(data.reshape(-1))
+            flat = data.reshape(-1)
             for _ in range(cfg.num_epochs):
-                for batch in buffer:                        # one pass without replacement
-                    losses = _gradient_step(loss_fn, optim, batch, cfg.max_grad_norm)
+                for index in sampler.epoch():               # one pass without replacement
+                    losses = _gradient_step(loss_fn, optim, flat[index], cfg.max_grad_norm)
         collector.shutdown()
         if bar is not None:
             bar.close()
