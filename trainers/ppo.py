@@ -177,7 +177,7 @@ class MinibatchSampler:
 
 def make_adam(params, lr: float) -> torch.optim.Adam:
     """Adam as the learners use it: the fused kernel (one call for all parameters)."""
-    return torch.optim.Adam(params, lr=lr, fused=False)
+    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
 class SuccessTracker:
