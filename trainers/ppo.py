@@ -308,6 +308,7 @@ class PPOLearner:
         env_steps, stopped, losses = 0, False, {}
         restarts, last_success, any_success, gave_up = 0, 0, 0, False
         checks, check_steps = [], 0
+        hook_stop, update_s, gradient_steps = False, 0.0, 0
         bar = _progress(cfg.progress_bar, n_batches * cfg.frames_per_batch)
         for i, data in enumerate(collector):                # data: [num_envs, T]
             env_steps += data.numel()
@@ -325,7 +326,9 @@ class PPOLearner:
                 critic.load_state_dict(self._critic(obs_dim, bounds).state_dict())
                 optim = make_adam(loss_fn.parameters(), cfg.lr)
                 restarts, last_success = restarts + 1, env_steps
-            _report(curve[-1], actor, self.on_batch, bar, clock, home)
+            if _report(curve[-1], actor, self.on_batch, bar, clock, home):
+                stopped = hook_stop = True                  # the hook asked to stop
+                break
             if tracker.reached(cfg.early_stop_from):
                 if not cfg.early_stop_check:
                     stopped = True
@@ -345,6 +348,7 @@ class PPOLearner:
                 data["next", "reward"] = data["next", "reward"] + counts.update(
                     data["next", "state"]).unsqueeze(-1)
             data["next", "reward"] = data["next", "reward"] * cfg.reward_scale
+            t_update = time.perf_counter()
             if not same_device(device, home):
                 data = data.to(device)
             with torch.no_grad():
@@ -353,6 +357,8 @@ class PPOLearner:
             for _ in range(cfg.num_epochs):
                 for index in sampler.epoch():               # one pass without replacement
                     losses = _gradient_step(loss_fn, optim, flat[index], cfg.max_grad_norm)
+                    gradient_steps += 1
+            update_s += time.perf_counter() - t_update
         collector.shutdown()
         if bar is not None:
             bar.close()
@@ -362,7 +368,9 @@ class PPOLearner:
                                  "restarts": restarts, "gave_up": gave_up,
                                  "early_stop_checks": checks, "check_steps": check_steps,
                                  "cells_visited": counts.cells_visited if counts else None,
-                                 "last_losses": losses, "config": cfg.to_dict()})
+                                 "last_losses": losses, "stopped_by_hook": hook_stop,
+                                 "update_s": update_s, "gradient_steps": gradient_steps,
+                                 "config": cfg.to_dict()})
 
 
 def _gradient_step(loss_fn: ClipPPOLoss, optim: torch.optim.Optimizer, batch: TensorDictBase,
@@ -402,14 +410,16 @@ def _progress(enabled: bool, total: int):
 
 
 def _report(point: CurvePoint, policy: TensorDictModule, on_batch: OnBatch | None, bar,
-            clock: Clock, home: torch.device) -> None:
+            clock: Clock, home: torch.device) -> bool:
     """Progress bar and the user hook (whose time the clock leaves out; it gets the policy on
-    the env's device)."""
+    the env's device); True when the hook returned True (asks the learner to stop)."""
     if bar is not None:
         bar.update(point.env_steps - bar.n)
         if point.window_success_rate is not None:
             bar.set_postfix(success=f"{point.window_success_rate:.2f}")
     if on_batch is not None:
         t = time.perf_counter()
-        on_batch(point, on_device(policy, home))
+        stop = on_batch(point, on_device(policy, home))
         clock.exclude(time.perf_counter() - t)
+        return stop is True
+    return False

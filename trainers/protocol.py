@@ -62,10 +62,12 @@ __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "sa
 MakeEnv = Callable[[int], EnvBase]
 """``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
 
-OnBatch = Callable[["CurvePoint", TensorDictModule], None]
+OnBatch = Callable[["CurvePoint", TensorDictModule], "bool | None"]
 """Optional learner hook ``on_batch(point, policy)``, called after each collected batch with
 its curve point and the policy that collected it (e.g. to evaluate it every k frames). Its
-time is excluded from ``wall_time_s``; it must not draw from torch's global RNG unforked."""
+time is excluded from ``wall_time_s``; it must not draw from torch's global RNG unforked.
+Returning True asks the learner to stop after this batch (``PPOLearner`` honours it: a
+benchmark stops at a target success rate)."""
 
 
 @dataclass(frozen=True)
