@@ -30,14 +30,18 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded
+from torchrl.envs import EnvBase
 
+from autospec.envs.base_specs import set_base_specs
 from autospec.envs.edge_task import make_edge_env
 from autospec.envs.layouts import MAX_STEP, SIXTEEN_ROOMS, RoomsLayout
-from autospec.envs.rooms import RoomsEnv, layout_tensors
+from autospec.envs.rooms import RoomsEnv, layout_tensors, rooms_step
 from autospec.envs.samplers import RegionSampler
 from autospec.specs import EVERYTHING
 
-__all__ = ["UniformPolicy", "main", "numpy_step"]
+__all__ = ["TrivialEnv", "UniformPolicy", "main", "numpy_step", "overhead"]
 
 
 # ---------------------------------------------------------------------- baseline
@@ -169,6 +173,68 @@ def _bench_collector(layout: RoomsLayout, n: int, steps: int, repeats: int,
     return frames / min(times)
 
 
+class TrivialEnv(EnvBase):
+    """TorchRL's own floor: the rooms env's specs and keys, a step that computes nothing."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__(batch_size=torch.Size([n]))
+        box = Bounded(low=torch.zeros(n, 2), high=torch.ones(n, 2), shape=(n, 2))
+        set_base_specs(self, box.clone(), box.clone(), action_dim=2)
+        self._zero = torch.zeros(n, 2)
+        self._false = torch.zeros(n, 1, dtype=torch.bool)
+
+    def _out(self) -> TensorDict:
+        return TensorDict({"state": self._zero, "observation": self._zero,
+                           "reward": torch.zeros(self.batch_size[0], 1), "done": self._false,
+                           "terminated": self._false}, batch_size=self.batch_size)
+
+    def _reset(self, tensordict=None, **kwargs) -> TensorDict:
+        out = self._out()
+        del out["reward"]
+        return out
+
+    def _step(self, tensordict) -> TensorDict:
+        return self._out()
+
+    def _set_seed(self, seed) -> None:
+        pass
+
+
+def _per_call_us(fn: Callable[[], None], calls: int, repeats: int) -> float:
+    return _best(lambda: [fn() for _ in range(calls)], repeats) / calls * 1e6
+
+
+def overhead(layout: RoomsLayout, repeats: int, large: int = 8192) -> dict:
+    """Microseconds per call at N = 1 of ``env.step`` (rooms, trivial env: TorchRL's floor),
+    the edge env's ``step`` and ``step_and_maybe_reset``, and the dynamics alone
+    (``rooms_step``); steps/s of the same at N = ``large``."""
+    tables = layout_tensors(layout)
+    out: dict = {}
+    for n, calls in ((1, 2000), (large, 100)):
+        gen = torch.Generator().manual_seed(0)
+        action = torch.rand(n, 2, generator=gen) * 2 - 1
+        rooms, trivial = RoomsEnv(layout, n, seed=0), TrivialEnv(n)
+        edge = _edge_env(layout, n, 10**6, False)           # no truncation inside the timing
+        tds = {}
+        for name, env in (("rooms", rooms), ("trivial", trivial), ("edge", edge)):
+            td = env.reset()
+            td.set("action", action)
+            tds[name] = td
+        state = rooms.reset()["state"]
+        fns = {"step_rooms": lambda: rooms.step(tds["rooms"]),
+               "step_trivial": lambda: trivial.step(tds["trivial"]),
+               "step_edge": lambda: edge.step(tds["edge"]),
+               "step_and_maybe_reset_edge": lambda: edge.step_and_maybe_reset(tds["edge"]),
+               "rooms_step_function": lambda: rooms_step(state, action, tables)}
+        times = {k: _per_call_us(f, calls, repeats) for k, f in fns.items()}
+        if n == 1:
+            out["N1_us_per_call"] = times
+            out["N1_rooms_excess_over_torchrl_us"] = times["step_rooms"] - times["step_trivial"]
+        else:
+            out[f"N{n}_steps_per_s"] = {k: n / (v * 1e-6) for k, v in times.items()}
+    return out
+
+
 # ---------------------------------------------------------------------- main
 def _rate(x: float) -> str:
     for div, unit in ((1e6, "M"), (1e3, "k")):
@@ -192,9 +258,22 @@ def main(argv: list[str] | None = None) -> dict:
                          "work above 32768 elements, so this matters for the compiled "
                          "dynamics (one fused OpenMP loop) and for N >= 65536")
     ap.add_argument("--out", default="benchmarks/results/envs.json")
+    ap.add_argument("--overhead-only", action="store_true",
+                    help="only the per-call costs at N = 1 and N = 8192 against a trivial "
+                         "env (TorchRL's floor); saved to envs_overhead.json beside --out")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     layout = SIXTEEN_ROOMS
+    if args.overhead_only:
+        result = {"layout": layout.name, "threads": torch.get_num_threads(),
+                  "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+                  "shared_machine": "yes: other jobs ran on the same cores",
+                  "torch": torch.__version__, **overhead(layout, args.repeats)}
+        print(json.dumps(result, indent=1))
+        out = Path(args.out).with_name("envs_overhead.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+        return result
 
     numpy_sps = _bench_numpy(layout, args.numpy_steps, args.repeats, 0)
     rows = []
