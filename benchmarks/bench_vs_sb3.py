@@ -303,7 +303,7 @@ def table(runs: list[dict[str, Any]], variants: Sequence[str], target: float) ->
         frames = med([r["frames_to_target"] for r in rs])
         rows.append(
             f"| {v} | {sum(r['reached'] for r in rs)}/{len(rs)} | "
-            f"{fmt(frames and frames / 1000, ".1f") + ("k" if frames else "")} | "
+            f"{fmt(frames and frames / 1000, '.1f') + ('k' if frames else '')} | "
             f"{fmt(med([r['seconds_to_target'] for r in rs]), '.2f')} | "
             f"{fmt(med([r['frames_per_s'] for r in rs]), ',.0f')} | "
             f"{fmt(med([r['ms_per_frame_outside_updates'] for r in rs]), '.3f')} | "
