@@ -345,8 +345,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             print(f"seed {seed} {v}: reached={r['reached']} frames={r['frames_to_target']} "
                   f"train_s={r['seconds_to_target']} ({time.perf_counter() - t:.1f}s)",
                   flush=True)
+    checks = [check]
     if args.append and args.out.exists():
-        runs = json.loads(args.out.read_text())["runs"] + runs
+        before = json.loads(args.out.read_text())
+        runs = before["runs"] + runs
+        checks = before.get("lockstep_checks", [before.get("lockstep")]) + checks
     meta = {"edge": f"nine_rooms R00->R{TARGET_ROOM[0]}{TARGET_ROOM[1]}, horizon {HORIZON}, "
                     f"distance shaping",
             "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
@@ -356,7 +359,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                               "(frame cap, few seeds), so wall times are noisy",
             "budget_frames_cap": args.budget, "target": args.target,
             "eval_episodes": args.eval_episodes, "eval_every_frames": FRAMES_PER_UPDATE,
-            "lockstep": check, "skipped": skipped}
+            "lockstep_checks": [c for c in checks if c], "skipped": skipped}
     print("\n" + table(runs, VARIANTS, args.target))
     result = {**meta, "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -348,3 +348,83 @@ def test_on_batch_hook_sees_every_batch_and_its_time_is_not_counted() -> None:
     last = result.curve[-1]
     assert last.window_success_rate is not None and 0.0 <= last.window_success_rate <= 1.0
     assert sum(p.episodes for p in result.curve) == sum(e for _, e in seen)
+
+
+def test_a_hook_returning_true_stops_training_after_that_batch() -> None:
+    cfg = PPOConfig.preset("fast", num_envs=64, frames_per_batch=256, minibatch_size=128,
+                           num_epochs=2)
+    seen = []
+
+    def on_batch(point, policy) -> bool:
+        seen.append(point.env_steps)
+        return len(seen) == 2
+
+    result = PPOLearner(cfg, on_batch=on_batch).train(toy_edge_factory(), 10_000,
+                                                      torch.Generator().manual_seed(0))
+    assert seen == [256, 512] and result.env_steps == 512
+    assert result.stopped_early and result.info["stopped_by_hook"]
+    # one update (after the first batch): 2 epochs of 2 minibatches
+    assert result.info["updates"] == 1 and result.info["gradient_steps"] == 4
+    assert 0 < result.info["update_s"] < result.wall_time_s
+
+
+# ------------------------------------------------------------------------------ speed parts
+@pytest.mark.parametrize("n, batch_size", [(2048, 512), (10, 4)])
+def test_minibatch_sampler_draws_the_indices_of_the_replay_buffer_path(n: int,
+                                                                       batch_size: int) -> None:
+    """Same indices, and torch's global RNG advanced at the same points (other draws between
+    minibatches see the same numbers), so training is the same as with the buffer."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+
+    from autospec.trainers.ppo import MinibatchSampler
+
+    def buffer_path() -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        torch.manual_seed(0)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(n), sampler=SamplerWithoutReplacement(),
+                              batch_size=batch_size)
+        buffer.extend(TensorDict({"i": torch.arange(n)}, batch_size=[n]))
+        indices, draws = [], []
+        for _ in range(3):
+            for batch in buffer:
+                indices.append(batch["i"])
+                draws.append(torch.rand(2))
+        return indices, draws
+
+    def sampler_path() -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        torch.manual_seed(0)
+        sampler, indices, draws = MinibatchSampler(n, batch_size), [], []
+        for _ in range(3):
+            for index in sampler.epoch():
+                indices.append(index)
+                draws.append(torch.rand(2))
+        return indices, draws
+
+    (want_i, want_d), (got_i, got_d) = buffer_path(), sampler_path()
+    assert len(got_i) == 3 * math.ceil(n / batch_size)
+    assert all(torch.equal(a, b) for a, b in zip(want_i, got_i, strict=True))
+    assert all(torch.equal(a, b) for a, b in zip(want_d, got_d, strict=True))
+
+
+def test_direct_write_modules_write_what_tensordict_modules_write() -> None:
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from autospec.trainers.ppo import DirectWriteModule
+
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), NormalParamExtractorForTest())
+    td = TensorDict({"x": torch.randn(5, 3)}, batch_size=[5])
+    plain = TensorDictModule(net, in_keys=["x"], out_keys=["a", "b"])(td.clone())
+    direct = DirectWriteModule(net, in_keys=["x"], out_keys=["a", "b"])(td.clone())
+    assert set(direct.keys()) == {"x", "a", "b"}
+    assert torch.equal(plain["a"], direct["a"]) and torch.equal(plain["b"], direct["b"])
+    skipped = DirectWriteModule(net, in_keys=["x"], out_keys=["a", "_"])(td.clone())
+    assert set(skipped.keys()) == {"x", "a"}
+
+
+class NormalParamExtractorForTest(torch.nn.Module):
+    """Two outputs from one: the shape of the actor's ``NormalParamExtractor``."""
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return x[..., :2], x[..., 2:]

@@ -442,3 +442,13 @@ def test_start_sampler_errors_are_clear():
         env.set_start_sampler("R00")
     with pytest.raises(ValueError, match="num_envs"):
         RoomsEnv(NINE_ROOMS, 0)
+
+
+def test_the_numpy_copy_of_the_benchmark_edge_steps_like_rooms_env() -> None:
+    """The SB3 side of ``benchmarks/bench_vs_sb3.py`` runs this NumPy copy; it must agree with
+    ``RoomsEnv`` + the edge task step by step, successes included."""
+    from benchmarks.bench_vs_sb3 import edge_factory, lockstep_check
+
+    check = lockstep_check(edge_factory(), 300, seed=1)
+    assert check["episode_ends"]["success"] > 0
+    assert max(check["max_abs_deviation"].values()) < 1e-4
