@@ -341,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         for v in variants:
             t = time.perf_counter()
             r = run_variant(v, make_env, seed, args.budget, args.target, args.eval_episodes)
-            runs.append({"variant": v, "seed": seed, **r})
+            runs.append({"variant": v, "seed": seed, "budget": args.budget, **r})
             print(f"seed {seed} {v}: reached={r['reached']} frames={r['frames_to_target']} "
                   f"train_s={r['seconds_to_target']} ({time.perf_counter() - t:.1f}s)",
                   flush=True)
@@ -357,7 +357,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             "sb3": _version("stable_baselines3"), "load_average": os.getloadavg(),
             "shared_machine": "yes: a 2-core host shared with other jobs; runs kept short "
                               "(frame cap, few seeds), so wall times are noisy",
-            "budget_frames_cap": args.budget, "target": args.target,
+            "budget_frames_cap": "per run: runs[].budget", "target": args.target,
             "eval_episodes": args.eval_episodes, "eval_every_frames": FRAMES_PER_UPDATE,
             "lockstep_checks": [c for c in checks if c], "skipped": skipped}
     print("\n" + table(runs, VARIANTS, args.target))
