@@ -428,3 +428,23 @@ class NormalParamExtractorForTest(torch.nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return x[..., :2], x[..., 2:]
+
+
+def test_training_skips_tensordicts_per_output_pandas_lookup(monkeypatch) -> None:
+    """``TensorDictModule`` looks up pandas for every output it writes; the learner's modules
+    write plain tensors directly, so a training run makes far fewer look-ups than it has
+    gradient steps (the plain modules make several per step)."""
+    import importlib.util
+
+    calls, find_spec = [], importlib.util.find_spec
+
+    def counting(name, *args, **kwargs):
+        calls.append(name)
+        return find_spec(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", counting)
+    cfg = PPOConfig.preset("fast", num_envs=64, frames_per_batch=256, minibatch_size=64,
+                           num_epochs=2)
+    result = PPOLearner(cfg).train(toy_edge_factory(), 1024, torch.Generator().manual_seed(0))
+    assert result.info["gradient_steps"] == 32
+    assert calls.count("pandas") < result.info["gradient_steps"] / 2    # a fixed few, in set-up
