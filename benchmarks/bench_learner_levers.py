@@ -9,8 +9,9 @@ microseconds per call of each variant and the ratio to the first (the old way):
 
 * ``sample``: one minibatch from a ``ReplayBuffer`` (``LazyTensorStorage`` +
   ``SamplerWithoutReplacement``) vs indexing the flat batch with a permutation slice;
-* ``write``: the actor's forward with ``TensorDictModule`` (``from_any`` per output) vs
-  :class:`~autospec.trainers.ppo.DirectWriteModule`;
+* ``write``: the critic's forward with ``ValueOperator`` (``from_any`` per output) vs
+  :class:`~autospec.trainers.ppo.DirectWriteValue` (the actor inside ``ProbabilisticActor``
+  is written by its sequence, without ``from_any``);
 * ``adam``: ``Adam.step`` for-loop (torch's CPU default) vs ``foreach=True`` vs ``fused=True``;
 * ``step``: a whole gradient step (``ClipPPOLoss`` forward, backward, clip, Adam) at the
   ``fast`` (512) and ``paper`` (64) minibatch sizes, old parts vs new parts;
@@ -36,6 +37,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.modules import ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -119,10 +121,11 @@ def run(rounds: int) -> dict[str, dict[str, float]]:
                                 rounds, 50)
 
     mb = flat[:cfg.minibatch_size].select("observation").clone()
-    old_actor = _old_actor(obs_dim, action_dim)
+    value_net = critic.module
+    plain_critic = ValueOperator(value_net, in_keys=["observation"])
     with torch.no_grad():
-        out["write"] = interleaved({"tensordict_module": lambda: old_actor(mb.clone()),
-                                    "direct_write": lambda: actor(mb.clone())}, rounds, 50)
+        out["write"] = interleaved({"value_operator": lambda: plain_critic(mb.clone()),
+                                    "direct_write": lambda: critic(mb.clone())}, rounds, 50)
 
     nets = {k: nn.Sequential(nn.Linear(obs_dim, 64), nn.Tanh(), nn.Linear(64, 64), nn.Tanh(),
                              nn.Linear(64, 4)) for k in ("default", "foreach", "fused")}
@@ -136,9 +139,11 @@ def run(rounds: int) -> dict[str, dict[str, float]]:
 
     for size in (cfg.minibatch_size, 64):
         variants = {}
-        for name, fused, make in (("old", False, _old_actor), ("new", True, make_actor)):
-            a = make(obs_dim, action_dim)
-            loss_fn = _loss(a, make_value(obs_dim))
+        for name, fused in (("old", False), ("new", True)):
+            a, c = make_actor(obs_dim, action_dim), make_value(obs_dim)
+            if name == "old":
+                a, c = _old_actor(obs_dim, action_dim), ValueOperator(c.module, ["observation"])
+            loss_fn = _loss(a, c)
             opt = torch.optim.Adam(loss_fn.parameters(), lr=1e-3, fused=fused)
             if name == "old":
                 buf = ReplayBuffer(storage=LazyTensorStorage(n),
