@@ -25,6 +25,10 @@ update phase over the gradient steps taken). The seeds are the outer loop and th
 take turns inside it, so load from other jobs hits them alike. ``torch.set_num_threads(1)``
 on both sides. stable-baselines3 is the optional ``bench`` extra: without it the SB3
 variants are skipped with a message.
+
+A default run (3 seeds x 4 variants) takes 5-10 minutes on 2 busy cores; on a shared machine
+split it into short jobs with ``--seeds``/``--variants`` and ``--append`` (as for the saved
+``benchmarks/results/vs_sb3.json``: one job per seed and variant, seed-major).
 """
 
 from __future__ import annotations
