@@ -33,11 +33,12 @@ from typing import Any, Callable, ClassVar
 
 import torch
 
-from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart
+from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart, edge_generator
 from autospec.envs.samplers import StartSampler, StateSetSampler
-from autospec.refine.operators import OPERATOR_ORDER, RefineOptions
+from autospec.refine.operators import OPERATOR_ORDER, RefineOptions, candidates, operator_names
 from autospec.settings import ConfigBase, setting
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
+from autospec.trainers.evaluate import evaluate
 from autospec.trainers.protocol import EdgeLearner
 from autospec.world import World
 
@@ -197,9 +198,9 @@ class Search:
         self.refinements: list[RefinementAttempt] = []
         self._tried: set[str] = set()
         self._warm: dict[str, WarmStart] = {}
+        """per pass: the weights edges out of each reached vertex start from (warm_start)"""
         self._hand_offs: dict[str, StartSampler] = {}
         """per edge task key: the start states its target vertex hands on (``_hand_off``)"""
-        """per pass: the weights edges out of each reached vertex start from (warm_start)"""
         self.candidates: list[PassResult] = []
         """every pass of :meth:`run` that ended with a path: the last pass on the refined
         graph, then DiRL's pass on the original graph (``keep_dirl_path``); the end-to-end
@@ -218,9 +219,6 @@ class Search:
                   out: EdgeOutcome) -> StartSampler:
         """The start states of the edges out of ``edge``'s target: its evaluation's arrivals to
         learn from, and the arrivals of a second, independent evaluation to be judged on."""
-        from autospec.edges import edge_generator
-        from autospec.trainers.evaluate import evaluate
-
         if out.key in self._hand_offs:
             return self._hand_offs[out.key]
         arrivals = StateSetSampler(out.evaluation.arrival_states)
@@ -354,8 +352,6 @@ class Search:
 
     def _refine(self, graph: AbstractGraph, edge: Edge, out: EdgeOutcome,
                 start: dict[str, StartSampler], parent: dict[str, Edge]) -> AbstractGraph | None:
-        from autospec.refine import candidates
-
         accepted = sum(a.accepted for a in self.refinements)
         if accepted >= self.config.max_refinements:
             self.log(f"  edge {edge}: p={out.p:.3f} < {self.config.threshold}, but the "
@@ -451,8 +447,6 @@ class Search:
     def run(self) -> PassResult:
         """Search (and refine) until a path is found or no pass can make progress."""
         if self.config.refine:
-            from autospec.refine import operator_names
-
             operator_names(self.config.operators)   # registered by now, or a clear error
         if self.config.workers > 1 and self.world_factory is not None:
             from autospec.pool import EdgePool
