@@ -51,7 +51,7 @@ class _DirectWrite:
 
     ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which for a plain
     tensor returns it unchanged but first calls ``importlib.util.find_spec("pandas")`` (a
-    ``sys.path`` scan, tensordict 0.14.3): about a tenth of a small-MLP PPO run's time.
+    ``sys.path`` scan; its cost: ``docs/results.md``).
     """
 
     def _write_to_tensordict(self, tensordict: TensorDictBase, tensors, tensordict_out=None,
