@@ -23,7 +23,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from .protocol import MakeEnv, draw_seed, torch_threads
+from .protocol import MakeEnv, seeded_env, seeded_torch
 
 __all__ = ["EvalResult", "evaluate", "evaluate_best_mode", "FixedModePolicy", "wilson_interval",
            "episode_view", "find_horizon"]
@@ -159,15 +159,12 @@ def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
     if n <= 0:
         raise ValueError(f"evaluate needs n >= 1 episodes, got {n}")
     generator = generator if generator is not None else torch.Generator().manual_seed(0)
-    env = make_env(n)
+    env = seeded_env(make_env, n, generator)
     horizon = max_steps if max_steps is not None else find_horizon(env)
     if horizon is None:
         raise ValueError("evaluate: the env has no StepCounter horizon; pass max_steps")
-    env.set_seed(draw_seed(generator))
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    with (torch.random.fork_rng(devices=[]), torch_threads(num_threads),
-          set_exploration_type(mode), torch.no_grad()):
-        torch.manual_seed(draw_seed(generator))
+    with seeded_torch(generator, num_threads), set_exploration_type(mode), torch.no_grad():
         rollout = env.rollout(horizon, policy, break_when_any_done=False)
     env.close()
     episodes = episode_view(rollout)
