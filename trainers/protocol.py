@@ -53,6 +53,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
+from .config import ConfigError
+
 __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
            "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
            "seeded_env",
@@ -162,8 +164,8 @@ def draw_seed(generator: torch.Generator) -> int:
 @contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``torch.set_num_threads(n)`` and restore the old value (``n <= 0``:
-    leave it). Small batched MLPs are fastest on one thread; on a busy 2-core machine two
-    threads can be 40x slower (thread hand-off)."""
+    leave it). Small batched MLPs are fastest on one thread; on a busy machine more
+    threads lose time handing work between them."""
     old = torch.get_num_threads()
     if n > 0:
         torch.set_num_threads(n)
@@ -184,8 +186,6 @@ def resolve_device(name: str, where: str = "[train] device") -> torch.device:
     :raises ConfigError: for another name, or for CUDA on a machine without it (naming
         ``where``).
     """
-    from .config import ConfigError
-
     if not isinstance(name, str) or not (name in DEVICES or name.startswith("cuda:")):
         raise ConfigError(f"{where}: must be one of {list(DEVICES)} (or 'cuda:K'), got {name!r}")
     if name == "auto":
