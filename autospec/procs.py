@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 
-__all__ = ["init_worker", "end_with_parent", "parent_token"]
+__all__ = ["init_worker", "quiet_single_thread", "end_with_parent", "parent_token"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -61,9 +61,14 @@ def end_with_parent(token: tuple[int, bool], every_s: float = 1.0) -> None:
 
 def init_worker(parent: tuple[int, bool]) -> None:
     """What every pool worker does first: end with its parent (``parent``:
-    :func:`parent_token`), use one torch thread (the pool supplies the parallelism) and keep
-    torchrl's INFO lines, which would drown the progress, quiet."""
+    :func:`parent_token`), then :func:`quiet_single_thread`."""
     end_with_parent(parent)
+    quiet_single_thread()
+
+
+def quiet_single_thread() -> None:
+    """Use one torch thread (the pool supplies the parallelism) and keep torchrl's INFO lines,
+    which would drown the progress, quiet."""
     import torch
 
     from autospec.progress import set_console_level

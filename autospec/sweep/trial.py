@@ -13,7 +13,7 @@ from typing import Any
 
 from autospec.io import LockedError, exclusive_lock
 from autospec.result import ResultError, RunResult
-from autospec.procs import init_worker
+from autospec.procs import init_worker, quiet_single_thread
 from autospec.sweep.plan import FAULT_ENV, FAULT_EXIT_CODE, InjectedFault, ScenarioRef
 
 __all__ = ["TrialTask", "TRIAL_LOCK_WAIT_S", "execute_trial", "finished_result",
@@ -169,10 +169,5 @@ def _execute_locked(task: TrialTask, run_dir: Path, base: dict[str, Any],
 
 def ray_execute_trial(task: TrialTask) -> dict[str, Any]:
     """:func:`execute_trial` with one torch thread (the body of a Ray task)."""
-    import torch
-
-    from autospec.progress import set_console_level
-
-    set_console_level(verbose=False)
-    torch.set_num_threads(1)
+    quiet_single_thread()
     return execute_trial(task)
