@@ -43,7 +43,7 @@ from autospec.env_config import (ENV_KINDS, EnvConfig, arm_default_regions, base
                                  build_world, layout_for)
 from autospec.envs.edge_task import EdgeReward
 from autospec.search import SearchConfig
-from autospec.settings import ConfigBase, ConfigError
+from autospec.settings import ConfigBase, ConfigError, did_you_mean
 from autospec.specs import Ball, Box, Named, Polytope, Region, SpecError, parse, parse_predicate
 from autospec.specs.graph import AbstractGraph, compile_graph
 from autospec.specs.spec import Spec
@@ -266,8 +266,6 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
                                                                    t != "env"]]
     extra = sorted(set(raw) - set(allowed))
     if extra:
-        from autospec.settings import did_you_mean
-
         raise _err(source, "(top level)", f"unknown key(s) {extra}"
                    f"{did_you_mean(extra[0], allowed)} (known: {', '.join(allowed)})")
     name = raw.get("name", default_name)
