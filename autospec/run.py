@@ -302,8 +302,8 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
 def _keep_finished(out: Path, previous: RunResult | None, result: RunResult,
                    retrained: list[dict[str, str]], log: Callable[[str], None]) -> RunResult:
     """Write ``result`` unless it would silently change a finished one: a worse
-    re-evaluation of the same checkpoints keeps the finished result.json (logged); a result
-    changed by checkpoints learned again is written, and the change logged."""
+    re-evaluation of the same checkpoints keeps the finished result.json (logged); a better
+    one, or a result changed by checkpoints learned again, is written, and the change logged."""
     before = None if previous is None else previous.success_probability
     now = result.success_probability
     if before is not None and now != before:
@@ -311,7 +311,8 @@ def _keep_finished(out: Path, previous: RunResult | None, result: RunResult,
             log(f"{out / 'result.json'}: kept (success {before:.3f}); this resume re-evaluated "
                 f"the same checkpoints to {now:.3f}")
             return previous
-        log(f"{out / 'result.json'}: success {before:.3f} -> {now:.3f} after learning "
-            f"{len(retrained)} broken checkpoint(s) again")
+        why = (f"after learning {len(retrained)} broken checkpoint(s) again" if retrained
+               else "re-evaluating the same checkpoints")
+        log(f"{out / 'result.json'}: success {before:.3f} -> {now:.3f} {why}")
     result.save(out / "result.json")
     return result
