@@ -202,14 +202,12 @@ def _result_problem(run_dir: Path) -> str | None:
     path = run_dir / "result.json"
     if not path.is_file():
         return f"{run_dir} has no result.json (is the run finished?)"
+    from autospec.result import ResultError, RunResult
+
     try:
-        result = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        return f"{path} is corrupt ({e})"
-    missing = [k for k in ("scenario", "seed", "success_probability", "env_steps")
-               if not isinstance(result, dict) or k not in result]
-    if missing:
-        return f"{path} is not a run's result (missing {missing})"
+        RunResult.load(path)
+    except (OSError, ResultError) as e:
+        return f"{path} is corrupt ({e})" if isinstance(e, OSError) else str(e)
     return None
 
 
