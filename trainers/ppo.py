@@ -266,8 +266,7 @@ class PPOLearner:
 
         ``init``: warm-start actor weights (a ``state_dict`` of :meth:`build_policy`'s
         architecture; its observation scaler is replaced by this env's); mean and scale are
-        the old edge's (resetting the scale did worse in the warm-start benchmark), the
-        critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
+        the old edge's, the critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
 
         Stops early when ``config.early_stop_success`` is set and the success rate over the
         last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
