@@ -9,7 +9,7 @@ warm start produced it, so the policy that earned a refinement its acceptance is
 later pass uses. The disk copy of the cache is the search's checkpoint: every learned edge is
 written (policy ``state_dict`` + JSON metadata with the weights' SHA-256, atomically) as soon
 as it is learned, and a resumed run finds it there. A checkpoint that does not hold up on
-reload (:meth:`EdgeCache.checkpoint_problem`) is learned again.
+reload (:meth:`EdgeCache.read_checkpoint` raises) is learned again.
 """
 
 from __future__ import annotations
