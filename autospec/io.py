@@ -4,6 +4,7 @@ behind), with the permissions the umask asks for, and folders locked against a s
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import socket
@@ -69,8 +70,6 @@ def read_json(path: str | os.PathLike) -> Any:
 
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes."""
-    import hashlib
-
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
