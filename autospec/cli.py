@@ -56,7 +56,8 @@ def _load(args: argparse.Namespace, command: str):
     from autospec.specs import SpecError
 
     try:
-        return load_scenario(args.scenario, seed=args.seed)
+        return load_scenario(args.scenario, seed=args.seed,
+                             learner=getattr(args, "learner", None))
     except SpecError as e:
         _fail(command, e)
         return None
@@ -249,7 +250,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,
                             address=args.address, workers=args.workers, out_dir=Path(args.out),
                             resume=args.resume, plots=not args.no_plots,
-                            search_workers=args.search_workers, logger=args.logger)
+                            search_workers=args.search_workers, logger=args.logger,
+                            learner=args.learner)
     except (ValueError, SpecError, SweepError) as e:
         print(f"autospec sweep: {e}", file=sys.stderr)
         return 2
@@ -294,6 +296,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _learner_flag(command: argparse.ArgumentParser) -> None:
+    from autospec.trainers.config import LEARNER_CONFIGS
+
+    command.add_argument("--learner", choices=sorted(LEARNER_CONFIGS), default=None,
+                         help="the edge learner, overriding the file's [train] learner "
+                              "(default: the file's, else the world's)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="autospec",
@@ -323,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="processes that learn edges ahead of the search, one core each, at "
                           "most the CPU count (default: the scenario's [search].workers); "
                           "same result")
+    _learner_flag(run)
     run.set_defaults(func=_cmd_run)
 
     show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no "
@@ -364,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="processes each trial's search learns edges in (default 1; the "
                             "result does not depend on it)")
     sweep.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
+    _learner_flag(sweep)
     sweep.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out; finished trials are not rerun")
     sweep.add_argument("--no-plots", action="store_true", help="skip the comparison plots")

@@ -1,12 +1,17 @@
-"""The scenario file's ``[env]`` table (:class:`EnvConfig`) and the world it builds.
+"""The scenario file's ``[env]`` table (:class:`EnvConfig`), the world it builds, and what
+that world's scenarios get by default (:func:`world_defaults`).
 
 :func:`build_world` takes the table, the named regions and the edge reward (not a whole
 scenario), so this module sits below :mod:`autospec.scenario`.
+
+A world chooses its edge learner and the settings its edges need (rooms worlds: the geodesic
+reward; the PyBullet arm: few env copies): a scenario's ``[train]``, ``[reward]`` and
+``[search]`` tables start from the tables' own defaults, then the world's, then the file's keys.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any, ClassVar, Mapping
 
@@ -21,7 +26,8 @@ if TYPE_CHECKING:
     from autospec.envs.layouts import RoomsLayout
 
 __all__ = ["EnvConfig", "DoorConfig", "ENV_KINDS", "STATE_DIMS", "layout_for", "base_regions",
-           "arm_default_regions", "build_world"]
+           "arm_default_regions", "build_world", "WorldDefaults", "world_defaults",
+           "horizon_reward_scale"]
 
 ENV_KINDS = ("rooms", "gridworld100", "point3d", "panda")
 """the world kinds ``[env].kind`` names"""
@@ -133,6 +139,64 @@ class EnvConfig(ConfigBase):
 
 
 _FIELD_DEFAULTS = {f.name: f.default for f in EnvConfig.__dataclass_fields__.values()}
+
+
+@dataclass(frozen=True)
+class WorldDefaults:
+    """What every scenario of one world gets unless its file says otherwise."""
+
+    learner: str = "ppo"
+    """the edge learner (``[train] learner``)"""
+    train: dict[str, Any] = field(default_factory=dict)
+    """``[train]`` keys; each learner takes those its configuration has"""
+    reward: dict[str, Any] = field(default_factory=dict)
+    """``[reward]`` keys"""
+    search: dict[str, Any] = field(default_factory=dict)
+    """``[search]`` keys"""
+
+    def train_for(self, fields: set[str]) -> dict[str, Any]:
+        """The ``[train]`` defaults a learner whose configuration has ``fields`` takes."""
+        return {k: v for k, v in self.train.items() if k in fields}
+
+
+REWARD_SCALE_HORIZON = 30
+"""edges up to this many steps keep their rewards unscaled (see :func:`horizon_reward_scale`)"""
+
+
+def horizon_reward_scale(edge_horizon: int) -> float:
+    """The reward scale of an edge of ``edge_horizon`` steps: 1 up to
+    :data:`REWARD_SCALE_HORIZON` steps, then ``(REWARD_SCALE_HORIZON / H)^2``.
+
+    A step's distance reward grows with the distance still to go, which grows with the
+    horizon like the number of steps does, so an edge's return grows like ``H^2``; the scale
+    keeps the critic's targets at the size they have for a 30-step edge (one room of reach).
+    """
+    return float(f"{min(1.0, (REWARD_SCALE_HORIZON / edge_horizon) ** 2):.3g}")
+
+
+def world_defaults(env: EnvConfig) -> WorldDefaults:
+    """The defaults of the world ``env`` describes (docs/scenario.md lists them per kind).
+
+    Every world: edges stop once a confirmed 95% of their episodes succeed, and rewards are
+    scaled by the edge horizon (:func:`horizon_reward_scale`). Rooms-like worlds shape the
+    reward by the geodesic distance (the straight line points at walls). gridworld100's long
+    maze edges: normalised observations, no restarts and no giving up (a first success can
+    take 250k frames), and each edge starts from the policy that led to its source. The
+    PyBullet arm: 8 env copies and 64 evaluation episodes (one simulator, ~90 MB, each).
+    """
+    train: dict[str, Any] = {"early_stop_success": 0.95,
+                             "reward_scale": horizon_reward_scale(env.edge_horizon)}
+    reward: dict[str, Any] = {}
+    search: dict[str, Any] = {}
+    if env.kind in ("rooms", "gridworld100"):
+        reward["shaping"] = "geodesic"
+    if env.kind == "gridworld100":
+        train.update(normalize_observations=True, restart_after=0, give_up_after=0)
+        search["warm_start"] = True
+    if env.kind == "panda":
+        train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256)
+        search.update(eval_episodes=64, final_episodes=64)
+    return WorldDefaults("ppo", train, reward, search)
 
 
 @lru_cache(maxsize=32)

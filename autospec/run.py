@@ -40,7 +40,6 @@ from autospec.result import ResultError, RunResult
 from autospec.scenario import Scenario
 from autospec.search import EdgeRecord, RefinementAttempt, Search
 from autospec.tracking import edge_metrics
-from autospec.trainers.ppo import PPOLearner
 from autospec.trainers.protocol import EdgeLearner
 
 __all__ = ["RunOutcome", "run_scenario", "check_run_folder", "RunExistsError",
@@ -172,8 +171,8 @@ def run_scenario(scenario: Scenario, *, seed: int = 0, refine: bool | None = Non
     :param out_dir: the run folder; an existing run there needs ``resume=True``.
     :param resume: continue from the edges already learned in ``out_dir`` (the same run:
         :func:`check_run_folder`).
-    :param learner: any :class:`~autospec.trainers.protocol.EdgeLearner` (default: PPO with
-        the scenario's ``[train]`` settings).
+    :param learner: any :class:`~autospec.trainers.protocol.EdgeLearner` (default: the
+        learner the scenario's ``[train]`` table configures, :meth:`Scenario.make_learner`).
     :param metrics: ``metrics(name, value, step)`` for an experiment tracker (names:
         :mod:`autospec.tracking`).
     :param events: ``events(name, payload, step)``: each refinement attempt as it is decided
@@ -204,7 +203,7 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
     torch.manual_seed(seed)
     world = scenario.world()
     graph = scenario.graph
-    learner = learner if learner is not None else PPOLearner(scenario.train)
+    learner = learner if learner is not None else scenario.make_learner()
     progress: list[dict[str, Any]] = []
     search_ref: list[Search] = []
     totals = _read_totals(out, resume, log)

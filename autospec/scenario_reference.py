@@ -6,13 +6,15 @@ its output (a test keeps the two equal), so the documentation cannot drift from 
 
 from __future__ import annotations
 
-from autospec.env_config import DoorConfig, EnvConfig
+import json
+
+from autospec.env_config import ENV_KINDS, DoorConfig, EnvConfig, world_defaults
 from autospec.envs.edge_task import EdgeReward
 from autospec.refine.operators import RefineOptions
 from autospec.scenario import REGION_FORMS
 from autospec.search import SearchConfig
 from autospec.settings import ConfigBase
-from autospec.trainers.config import PPOConfig
+from autospec.trainers.config import LEARNER_CONFIGS, PPOConfig, SACConfig
 
 __all__ = ["reference_markdown"]
 
@@ -72,6 +74,24 @@ def _regions() -> str:
     return "\n".join(out)
 
 
+def _world_defaults() -> str:
+    """The defaults each world kind gives its scenarios (:func:`world_defaults`)."""
+    out = ["## World defaults", "",
+           "Each world chooses the edge learner and the settings its edges need: a table starts "
+           "from the defaults listed above, then the world's below, then the file's own keys "
+           "(`[train] learner` and `--learner` pick the learner; a learner takes the `[train]` "
+           "keys its table has). The reward scale follows the edge horizon `H`: "
+           "`min(1, (30 / H)^2)`.", "",
+           "| kind | learner | [train] | [reward] | [search] |", "|---|---|---|---|---|"]
+    for kind in ENV_KINDS:
+        d = world_defaults(EnvConfig(kind=kind, start="START"))
+        train = {k: v for k, v in d.train.items() if k != "reward_scale"}
+        cells = [", ".join(f"`{k} = {json.dumps(v)}`" for k, v in t.items()) or "-"
+                 for t in (train, d.reward, d.search)]
+        out.append(f"| {kind} | {d.learner} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
 def reference_markdown() -> str:
     """The scenario format's reference, as Markdown."""
     search = SearchConfig()
@@ -88,11 +108,14 @@ def reference_markdown() -> str:
                "(`SearchConfig`)."),
         _table("[search.refinement]", RefineOptions, "The refinement operators' settings "
                "(`RefineOptions`); defaults as the search uses them.", search.refinement),
-        _table("[train]", PPOConfig, f"The edge learner, PPO (`PPOConfig`). `preset = "
-               f"\"{PPOConfig.DEFAULT_PRESET}\"` (default) or one of "
-               f"{', '.join(repr(p) for p in PPOConfig.PRESETS)} picks the base values; every "
-               f"other key overrides one. Defaults shown are the `{PPOConfig.DEFAULT_PRESET}` "
-               f"preset's."),
+        _table("[train] (learner = \"ppo\")", PPOConfig, f"The edge learner's settings: "
+               f"`learner = ` one of {', '.join(repr(n) for n in LEARNER_CONFIGS)} (default: "
+               f"the world's, below) picks the learner and the table it reads. PPO "
+               f"(`PPOConfig`): `preset = \"{PPOConfig.DEFAULT_PRESET}\"` (default, equal to "
+               f"`PPOConfig()`) or one of {', '.join(repr(p) for p in PPOConfig.PRESETS)} "
+               f"picks the base values; every other key overrides one."),
+        _table("[train] (learner = \"sac\")", SACConfig, "Soft actor-critic (`SACConfig`)."),
         _table("[reward]", EdgeReward, "The shaped reward of every edge task (`EdgeReward`)."),
+        _world_defaults(),
     ]
     return "\n".join(parts)

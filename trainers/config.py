@@ -1,11 +1,12 @@
 """Learner configurations: one frozen dataclass per learner, every field documented.
 
-:class:`PPOConfig` is also the scenario file's ``[train]`` table::
+The scenario file's ``[train]`` table is the configuration of the learner its ``learner`` key
+names (:data:`LEARNER_CONFIGS`; default: the world's choice, ``autospec.env_config``)::
 
     [train]
-    preset = "fast"          # or "paper"; the remaining keys override the preset
+    learner = "ppo"          # or "sac"
+    preset = "paper"         # PPO: "fast" (the default, equal to ``PPOConfig()``) or "paper"
     lr = 1e-3
-    early_stop_success = 0.95
 
 ``PPOConfig.from_dict(table, path)`` rejects unknown keys (with a "did you mean"), wrongly typed
 and out-of-range values with a :class:`ConfigError` that names the key and where it came
@@ -19,7 +20,8 @@ from typing import Any, ClassVar
 
 from autospec.settings import ConfigBase, ConfigError, setting
 
-__all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS"]
+__all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS",
+           "LEARNER_CONFIGS", "learner_config_class"]
 
 
 # ---------------------------------------------------------------------------------- PPO
@@ -27,11 +29,14 @@ __all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS"
 class PPOConfig(ConfigBase):
     """Clipped PPO on the batched edge env (CleanRL-style: the field list is the documentation).
 
-    Presets: ``paper`` (the AutoSpec paper's stable-baselines3 settings, one env copy) and
-    ``fast`` (default: hundreds of batched env copies, big minibatches, few epochs — the
-    same learning in far less wall time; see ``benchmarks/bench_ppo.py``).
+    Presets: ``fast`` (the default, equal to ``PPOConfig()``: hundreds of batched env copies,
+    big minibatches, few epochs — the same learning in far less wall time; see
+    ``benchmarks/bench_ppo.py``) and ``paper`` (the AutoSpec paper's stable-baselines3
+    settings, one env copy).
     """
 
+    learner: str = setting("ppo", choices=("ppo",))
+    """the learner this table configures (the scenario's ``[train] learner``)"""
     num_envs: int = setting(256, gt=0)
     """parallel env copies stepped in one batched call (``make_env(num_envs)``)"""
     frames_per_batch: int = setting(2048, gt=0)
@@ -58,7 +63,7 @@ class PPOConfig(ConfigBase):
     """gradient-norm clip"""
     normalize_advantage: bool = True
     """standardise advantages per minibatch"""
-    reward_scale: float = setting(1.0, gt=0)
+    reward_scale: float = setting(0.1, gt=0)
     """multiply rewards by this before GAE (keeps value targets O(1) with dense distances)"""
     hidden_sizes: tuple[int, ...] = setting((64, 64), gt=0)
     """hidden layer widths of the actor and the critic MLPs"""
@@ -72,7 +77,7 @@ class PPOConfig(ConfigBase):
     """the policy's TanhNormal covers ``[-action_bound, action_bound]`` per action dimension;
     the env clamps to ``[-1, 1]``. 1: the box exactly, whose faces (full speed, say) only a
     saturated tanh reaches; > 1 puts them at a finite pre-tanh mean"""
-    explore_starts: float = setting(0.0, ge=0, lt=1)
+    explore_starts: float = setting(0.5, ge=0, lt=1)
     """fraction of training episodes that start at a state recent training episodes visited
     safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
     explore_starts_cells_per_dim: int = setting(0, ge=0)
@@ -85,10 +90,10 @@ class PPOConfig(ConfigBase):
     `trainers/novelty.py`). Evaluation and success rates are unaffected"""
     explore_bonus_cell_side: float = setting(1.0, gt=0)
     """side of the grid cells that `explore_bonus` counts visits in, in state units"""
-    restart_after: int = setting(0, ge=0)
+    restart_after: int = setting(100_000, ge=0)
     """re-initialise the networks (and the optimiser) after this many frames in which no
     training episode succeeded (0: never); every frame still counts against the budget"""
-    give_up_after: int = setting(0, ge=0)
+    give_up_after: int = setting(400_000, ge=0)
     """give up on the edge — stop training and leave the rest of the budget unspent — after
     this many frames in which no training episode succeeded, restarts or not (0: never)"""
     early_stop_success: float | None = setting(None, gt=0, le=1)
@@ -96,13 +101,13 @@ class PPOConfig(ConfigBase):
     that began at the edge's own start states) reaches this (None: use the whole budget)"""
     early_stop_window: int = setting(500, gt=0)
     """episodes the early-stop success rate is taken over (it needs that many finished)"""
-    early_stop_check: int = setting(0, ge=0)
+    early_stop_check: int = setting(256, ge=0)
     """before stopping early, confirm the rate with this many fresh episodes of the current
     policy from the edge's own start states (one batched rollout, the better of mean and
     sampled actions); when it falls short, training goes on with an emptied window (0: trust
     the window). The window lags the policy: failures take a whole horizon to show up, so a
     policy that just collapsed can still look good there"""
-    early_stop_trigger: float = setting(1.0, gt=0, le=1)
+    early_stop_trigger: float = setting(0.8, gt=0, le=1)
     """with `early_stop_check`: the window success rate that starts a check (capped at
     `early_stop_success`: 1 means `early_stop_success` itself). The check still needs
     `early_stop_success`; a lower trigger
@@ -140,21 +145,19 @@ class PPOConfig(ConfigBase):
 
 
 PPO_PRESETS: dict[str, dict[str, Any]] = {
+    # the field defaults: the batched env, 256 copies x 8 steps per update, 4 epochs of 4
+    # minibatches of 512, a larger constant learning rate. Exploring starts and network
+    # restarts get PPO past edges whose reward leads into a dead end, rewards are scaled so
+    # that the critic's targets stay O(1), and an early stop is confirmed by fresh episodes
+    # (docs/results.md has the evidence).
+    "fast": {},
     # stable-baselines3 PPO as used in the paper: one env copy, 2048 steps per update,
     # minibatch 64, 10 epochs, lr 3e-4 (constant), gamma 0.99, two hidden layers of 64.
     "paper": dict(num_envs=1, frames_per_batch=2048, minibatch_size=64, num_epochs=10,
                   lr=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                   entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
-                  explore_starts=0.0, restart_after=0, give_up_after=0, early_stop_check=0),
-    # the batched env: 256 copies x 8 steps per update, 4 epochs of 4 minibatches of 512, a
-    # larger constant learning rate. Exploring starts and network restarts get PPO past edges
-    # whose reward leads into a dead end, rewards are scaled so that the critic's targets stay
-    # O(1), and an early stop is confirmed by fresh episodes (docs/results.md has the evidence).
-    "fast": dict(num_envs=256, frames_per_batch=2048, minibatch_size=512, num_epochs=4,
-                 lr=1e-3, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
-                 entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
-                 explore_starts=0.5, restart_after=100_000, give_up_after=400_000,
-                 early_stop_check=256, early_stop_trigger=0.8, reward_scale=0.1),
+                  explore_starts=0.0, restart_after=0, give_up_after=0, early_stop_check=0,
+                  early_stop_trigger=1.0, reward_scale=1.0),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 
@@ -164,6 +167,8 @@ PPOConfig.PRESETS = PPO_PRESETS
 class SACConfig(ConfigBase):
     """Soft actor-critic on the batched edge env (torchrl ``SACLoss``), off-policy."""
 
+    learner: str = setting("sac", choices=("sac",))
+    """the learner this table configures (the scenario's ``[train] learner``)"""
     num_envs: int = setting(64, gt=0)
     """parallel env copies stepped in one batched call"""
     frames_per_batch: int = setting(256, gt=0)
@@ -214,3 +219,22 @@ class SACConfig(ConfigBase):
 
 SAC_PRESETS: dict[str, dict[str, Any]] = {"default": {}}
 SACConfig.PRESETS = SAC_PRESETS
+
+
+LEARNER_CONFIGS: dict[str, type[PPOConfig] | type[SACConfig]] = {"ppo": PPOConfig,
+                                                                 "sac": SACConfig}
+"""the learners a scenario's ``[train] learner`` can name, and the table each one reads"""
+
+
+def learner_config_class(name: object, where: str = "[train]") -> type[PPOConfig] | type[SACConfig]:
+    """The configuration class of the learner ``name``.
+
+    :raises ConfigError: naming ``where`` and the known learners, for any other name.
+    """
+    if not isinstance(name, str) or name not in LEARNER_CONFIGS:
+        from autospec.settings import did_you_mean
+
+        hint = did_you_mean(name, list(LEARNER_CONFIGS)) if isinstance(name, str) else ""
+        raise ConfigError(f"unknown learner {name!r}{hint}; choose one of "
+                          f"{sorted(LEARNER_CONFIGS)}", "learner", where)
+    return LEARNER_CONFIGS[name]

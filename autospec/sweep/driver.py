@@ -25,7 +25,8 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
               address: str | None = None, workers: int | None = None,
               out_dir: str | os.PathLike = "runs/sweep", resume: bool = False,
               retries: int = 1, plots: bool = True, search_workers: int = 1,
-              logger: str = "csv", log: Callable[[str], None] = print) -> SweepOutcome:
+              logger: str = "csv", learner: str | None = None,
+              log: Callable[[str], None] = print) -> SweepOutcome:
     """Run every (scenario, variant, seed) trial; write the trials' folders and the aggregates.
 
     :param scenarios: scenario file paths, shipped names, or ``default``.
@@ -45,6 +46,8 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
         ``autospec/pool.py``; the result does not depend on it).
     :param logger: each trial's experiment tracker: ``csv``, ``wandb`` (one run per trial, group
         = the name of ``OUT``) or ``none`` (:mod:`autospec.tracking`).
+    :param learner: the edge learner of every trial (``"ppo"``, ``"sac"``), overriding the
+        files' ``[train] learner``.
     :param log: progress messages.
     :raises SweepError: bad arguments, Ray missing, ``OUT`` taken or locked.
     :raises autospec.specs.SpecError: a scenario that does not exist or does not parse.
@@ -71,7 +74,7 @@ def run_sweep(scenarios: Sequence[str], *, seeds: Sequence[int] | str = (0,),
         raise SweepError("--address is for the ray backend only")
     if not scenarios:
         raise SweepError("no scenarios given")
-    refs = [resolve_scenario(s) for s in scenarios]
+    refs = [resolve_scenario(s, learner) for s in scenarios]
     names = [r.name for r in refs]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:

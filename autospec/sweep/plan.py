@@ -124,32 +124,31 @@ class ScenarioRef:
     """the TOML text"""
     default_name: str
     """the name used when the file has no ``name`` key"""
+    learner: str | None = None
+    """the edge learner that overrides the file's ``[train] learner`` (``--learner``)"""
 
     def load(self, seed: int = 0) -> Any:
         """Parse into a :class:`~autospec.scenario.Scenario` (``seed``: the instance seed)."""
         from autospec.scenario import parse_scenario
 
-        return parse_scenario(self.text, self.source, default_name=self.default_name, seed=seed)
+        return parse_scenario(self.text, self.source, default_name=self.default_name, seed=seed,
+                              learner=self.learner)
 
 
-def resolve_scenario(name_or_path: str) -> ScenarioRef:
+def resolve_scenario(name_or_path: str, learner: str | None = None) -> ScenarioRef:
     """Read a scenario (a file path, a shipped name, or ``default``) and check that it parses.
 
     :raises autospec.specs.SpecError: when it does not exist or does not parse.
     :raises SweepError: when its name cannot be a folder name.
     """
-    from autospec.scenario import DEFAULT_SCENARIO, find_scenario
+    from autospec.scenario import find_scenario
 
-    path = find_scenario(name_or_path)
-    if path is None:
-        ref = ScenarioRef("", "<default scenario>", DEFAULT_SCENARIO, "demo_nine_rooms")
-    else:
-        path = path.resolve()
-        ref = ScenarioRef("", str(path), path.read_text(), path.stem)
+    path = find_scenario(name_or_path).resolve()
+    ref = ScenarioRef("", str(path), path.read_text(), path.stem, learner)
     name = ref.load(seed=0).name
     if not name or name in (".", "..") or "/" in name or "\\" in name or name == "plots":
         raise SweepError(f"{ref.source}: scenario name {name!r} cannot name a folder of the sweep")
-    return ScenarioRef(name, ref.source, ref.text, ref.default_name)
+    return ScenarioRef(name, ref.source, ref.text, ref.default_name, learner)
 
 
 def trial_id(scenario: str, variant: str, seed: int) -> str:
