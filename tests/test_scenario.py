@@ -48,7 +48,8 @@ def test_reward_table_reaches_every_edge_task():
     from autospec.trainers import PPOLearner
 
     plain = parse_scenario(GOOD, "good.toml")
-    assert plain.reward == EdgeReward() and plain.world().edge_reward == EdgeReward()
+    rooms = EdgeReward(shaping="geodesic")                  # the rooms worlds' default
+    assert plain.reward == rooms and plain.world().edge_reward == rooms
     sc = parse_scenario(GOOD.replace("[train]", "[reward]\nviolation_penalty = 7\n"
                                                 "shaping = \"progress\"\n[train]"))
     world = sc.world()
@@ -78,10 +79,13 @@ def test_action_noise_reaches_the_rooms_env_and_is_checked():
         parse_scenario(GOOD.replace('start = "S"', 'start = "S"\naction_noise = 2'), "n.toml")
 
 
-def test_default_scenario_parses():
+def test_the_default_scenario_is_the_shipped_or_refine_file():
+    from autospec.scenario import scenario_dir
+
     sc = load_scenario("default")
-    assert sc.name == "demo" and len(sc.graph.edges) == 4
-    assert parse_scenario(DEFAULT_SCENARIO).formula == sc.formula
+    assert sc == load_scenario("demo") == load_scenario("or_refine")
+    assert sc.name == "or_refine" and len(sc.graph.edges) == 4
+    assert DEFAULT_SCENARIO == (scenario_dir() / "or_refine.toml").read_text()
 
 
 @pytest.mark.parametrize("change,message", [
@@ -190,6 +194,8 @@ BAD = {  # file in tests/data/bad -> the table and key its message must name
     "task_horizon_zero": "[env].task_horizon",
     "threshold_string": "[search].threshold: expected a number, got 'high'",
     "train_key_typo": "[train]: unknown key 'lrr'; did you mean 'lr'?",
+    "learner_unknown": "[train].learner: unknown learner 'dqn'; choose one of ['ppo', 'sac']",
+    "learner_sac_with_a_ppo_key": "[train]: unknown key 'minibatch_size'",
 }
 
 
