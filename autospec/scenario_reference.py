@@ -27,7 +27,7 @@ dataclasses' field docstrings; edit those, then regenerate this file -->
 A scenario is one TOML file: the world (`[env]`), named regions (`[regions]`), the
 specification (`[spec]`), and the settings of the search (`[search]`), the edge learner
 (`[train]`) and the edge reward (`[reward]`). `autospec run FILE` runs it; shipped scenarios
-live in `benchmarks/scenarios/`.
+live in `autospec/scenarios/` (`autospec run or_refine`).
 
 Every value is checked when the file loads, before any training: an unknown key (with a
 "did you mean"), a wrong type or a value out of range is an error naming the file, the table
@@ -108,13 +108,14 @@ def reference_markdown() -> str:
                "(`SearchConfig`)."),
         _table("[search.refinement]", RefineOptions, "The refinement operators' settings "
                "(`RefineOptions`); defaults as the search uses them.", search.refinement),
-        _table("[train] (learner = \"ppo\")", PPOConfig, f"The edge learner's settings: "
+        _table("[train]", PPOConfig, f"The edge learner's settings: "
                f"`learner = ` one of {', '.join(repr(n) for n in LEARNER_CONFIGS)} (default: "
                f"the world's, below) picks the learner and the table it reads. PPO "
                f"(`PPOConfig`): `preset = \"{PPOConfig.DEFAULT_PRESET}\"` (default, equal to "
                f"`PPOConfig()`) or one of {', '.join(repr(p) for p in PPOConfig.PRESETS)} "
                f"picks the base values; every other key overrides one."),
-        _table("[train] (learner = \"sac\")", SACConfig, "Soft actor-critic (`SACConfig`)."),
+        _table("[train] with learner = \"sac\"", SACConfig, "Soft actor-critic (`SACConfig`): the "
+               "same table when `learner = \"sac\"`."),
         _table("[reward]", EdgeReward, "The shaped reward of every edge task (`EdgeReward`)."),
         _world_defaults(),
     ]

@@ -101,8 +101,8 @@ def test_a_wandb_run_logs_edges_refinements_live_and_figures(tmp_path, offline_w
     assert main(["run", str(scenario), "--out", str(out), "--logger", "wandb"]) == 0
     result = json.loads((out / "result.json").read_text())
     run = read_offline_run(out)
-    assert list(run.run.tags) == ["demo", "autospec", "seed0"]
-    assert run.run.job_type == "autospec" and run.run.display_name == "demo-autospec-seed0"
+    assert list(run.run.tags) == ["or_refine", "autospec", "seed0"]
+    assert run.run.job_type == "autospec" and run.run.display_name == "or_refine-autospec-seed0"
 
     for edge in result["edges"]:
         prefix = f"edge/{edge['source']}->{edge['target']}"
@@ -138,11 +138,11 @@ def test_a_wandb_sweep_groups_its_trials_by_the_sweep_folder(tmp_path, offline_w
     outcome = run_sweep([str(scenario)], seeds=[1], variants=["dirl"], backend="serial",
                         out_dir=out, plots=False, logger="wandb", log=lambda m: None)
     assert outcome.ok
-    run = read_offline_run(out / "demo" / "dirl-seed1")
+    run = read_offline_run(out / "or_refine" / "dirl-seed1")
     assert run.run.run_group == "mysweep"
-    assert list(run.run.tags) == ["demo", "dirl", "seed1"] and run.run.job_type == "dirl"
+    assert list(run.run.tags) == ["or_refine", "dirl", "seed1"] and run.run.job_type == "dirl"
     assert run.column("final/success_probability") == \
-        [json.loads((out / "demo" / "dirl-seed1" / "result.json").read_text())[
+        [json.loads((out / "or_refine" / "dirl-seed1" / "result.json").read_text())[
             "success_probability"]]
     assert run.column("figures/graphs")
 
