@@ -134,6 +134,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         workers = _cpu_count()
     scenario = dataclasses.replace(scenario, search=dataclasses.replace(
         scenario.search, workers=workers))
+    if args.baseline == "monolithic" and scenario.learner_name != "ppo":
+        return _fail("run", f"the monolithic baseline trains with PPO; the scenario's learner "
+                            f"is {scenario.learner_name!r} (drop --learner or [train] learner)")
     refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")

@@ -81,7 +81,6 @@ DEFAULT_SCENARIO_NAME = "or_refine"
 """the shipped scenario that ``default`` (and ``demo``) names: ``autospec demo`` runs it"""
 
 
-
 @dataclass(frozen=True)
 class Scenario:
     """A parsed scenario: everything needed to build a world and run the search."""

@@ -62,6 +62,9 @@ def test_a_learner_the_command_line_does_not_know_exits_2(tmp_path, capsys):
     bad = DATA / "bad" / "learner_unknown.toml"
     assert main(["run", str(bad), "--out", str(tmp_path / "r"), "--logger", "none"]) == 2
     assert f"{bad}: [train].learner: unknown learner 'dqn'" in capsys.readouterr().err
+    assert main(["run", "or_refine", "--learner", "sac", "--baseline", "monolithic", "--out",
+                 str(tmp_path / "r")]) == 2
+    assert "the monolithic baseline trains with PPO" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 
