@@ -1,4 +1,4 @@
-"""``autospec demo``: a small real AutoSpec run of the embedded default scenario."""
+"""``autospec demo``: a small real AutoSpec run of the default scenario (the shipped ``or_refine``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from autospec.scenario import Scenario, load_scenario
 
 
 def run_demo(out: Path, scenario: Scenario | None = None) -> int:
-    """Run AutoSpec on ``scenario`` (default: the embedded default scenario, seed 0) in
+    """Run AutoSpec on ``scenario`` (default: the default scenario, seed 0) in
     ``out``, draw the run's figures and print the summary.
 
     A second demo in the same folder resumes the first: learned edges are reloaded, not
