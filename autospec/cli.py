@@ -315,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also print TorchRL's INFO lines (quiet by default)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="run the default scenario (the shipped or_refine) end to end")
+    demo = sub.add_parser("demo", help="run the default scenario (the shipped or_refine) end "
+                                       "to end")
     demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     demo.set_defaults(func=_cmd_demo)
 

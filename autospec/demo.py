@@ -1,4 +1,4 @@
-"""``autospec demo``: a small real AutoSpec run of the default scenario (the shipped ``or_refine``)."""
+"""``autospec demo``: a small real AutoSpec run of the default scenario (``or_refine``)."""
 
 from __future__ import annotations
 
