@@ -40,7 +40,7 @@ def test_the_file_names_the_learner_and_its_table_is_checked_against_that_learne
     with pytest.raises(SpecError, match=r"f.toml: \[train\]: unknown key 'batch_size'"):
         parse_scenario(TINY_NO_TRAIN + '[train]\nlearner = "ppo"\nbatch_size = 64\n', "f.toml")
     with pytest.raises(SpecError, match=r"f.toml: \[train\].learner: unknown learner 'sacc'; "
-                                        r"did you mean 'sac'"):
+                                        r"choose one of \['ppo', 'sac'\]; did you mean 'sac'"):
         parse_scenario(TINY_NO_TRAIN + '[train]\nlearner = "sacc"\n', "f.toml")
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from autospec.settings import ConfigBase, ConfigError, setting
+from autospec.settings import ConfigBase, ConfigError, did_you_mean, setting
 
 __all__ = ["ConfigError", "PPOConfig", "SACConfig", "PPO_PRESETS", "SAC_PRESETS",
            "LEARNER_CONFIGS", "learner_config_class"]
@@ -226,15 +226,14 @@ LEARNER_CONFIGS: dict[str, type[PPOConfig] | type[SACConfig]] = {"ppo": PPOConfi
 """the learners a scenario's ``[train] learner`` can name, and the table each one reads"""
 
 
-def learner_config_class(name: object, where: str = "[train]") -> type[PPOConfig] | type[SACConfig]:
+def learner_config_class(name: object,
+                         where: str = "[train]") -> type[PPOConfig] | type[SACConfig]:
     """The configuration class of the learner ``name``.
 
     :raises ConfigError: naming ``where`` and the known learners, for any other name.
     """
     if not isinstance(name, str) or name not in LEARNER_CONFIGS:
-        from autospec.settings import did_you_mean
-
         hint = did_you_mean(name, list(LEARNER_CONFIGS)) if isinstance(name, str) else ""
-        raise ConfigError(f"unknown learner {name!r}{hint}; choose one of "
-                          f"{sorted(LEARNER_CONFIGS)}", "learner", where)
+        raise ConfigError(f"unknown learner {name!r}; choose one of {sorted(LEARNER_CONFIGS)}"
+                          f"{hint}", "learner", where)
     return LEARNER_CONFIGS[name]
