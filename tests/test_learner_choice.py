@@ -68,15 +68,24 @@ def test_a_learner_the_command_line_does_not_know_exits_2(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+def test_the_learner_flag_of_run_and_sweep_reaches_the_scenario():
+    from autospec.cli import _load, build_parser
+
+    args = build_parser().parse_args(["run", "or_refine", "--learner", "sac"])
+    assert isinstance(_load(args, "run").train, SACConfig)
+    assert isinstance(_load(build_parser().parse_args(["run", "or_refine"]), "run").train,
+                      PPOConfig)
+    assert build_parser().parse_args(["sweep", "or_refine", "--learner", "sac"]).learner == "sac"
+
+
 @pytest.mark.slow
-def test_sac_chosen_on_the_command_line_learns_a_rooms_edge_end_to_end(tmp_path):
+def test_a_scenario_whose_learner_is_sac_learns_a_rooms_edge_end_to_end(tmp_path):
     path = tmp_path / "tiny.toml"
     path.write_text(TINY_NO_TRAIN.replace("edge_budget = 4096", "edge_budget = 6144")
-                    + "[train]\nnum_envs = 32\nframes_per_batch = 256\n"
+                    + '[train]\nlearner = "sac"\nnum_envs = 32\nframes_per_batch = 256\n'
                       "init_random_frames = 512\nutd_ratio = 0.25\n")
     out = tmp_path / "run"
-    assert main(["run", str(path), "--learner", "sac", "--out", str(out), "--logger",
-                 "none"]) == 0
+    assert main(["run", str(path), "--out", str(out), "--logger", "none"]) == 0
     result = read_json(out / "result.json")
     assert result["train"]["learner"] == "sac" and read_json(out / "run.json")[
         "train"]["learner"] == "sac"
