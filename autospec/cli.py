@@ -56,7 +56,8 @@ def _load(args: argparse.Namespace, command: str):
     from autospec.specs import SpecError
 
     try:
-        return load_scenario(args.scenario, seed=args.seed)
+        return load_scenario(args.scenario, seed=args.seed,
+                             learner=getattr(args, "learner", None))
     except SpecError as e:
         _fail(command, e)
         return None
@@ -133,6 +134,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         workers = _cpu_count()
     scenario = dataclasses.replace(scenario, search=dataclasses.replace(
         scenario.search, workers=workers))
+    if args.baseline == "monolithic" and scenario.learner_name != "ppo":
+        return _fail("run", f"the monolithic baseline trains with PPO; the scenario's learner "
+                            f"is {scenario.learner_name!r} (drop --learner or [train] learner)")
     refine = False if args.no_refine else scenario.search.refine
     variant = "monolithic" if args.baseline == "monolithic" else \
         ("autospec" if refine else "dirl")
@@ -247,7 +251,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(args.scenarios, seeds=seeds, variants=variants, backend=args.backend,
                             address=args.address, workers=args.workers, out_dir=Path(args.out),
                             resume=args.resume, plots=not args.no_plots,
-                            search_workers=args.search_workers, logger=args.logger)
+                            search_workers=args.search_workers, logger=args.logger,
+                            learner=args.learner)
     except (ValueError, SpecError, SweepError) as e:
         print(f"autospec sweep: {e}", file=sys.stderr)
         return 2
@@ -292,6 +297,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _learner_flag(command: argparse.ArgumentParser) -> None:
+    from autospec.trainers.config import LEARNER_CONFIGS
+
+    command.add_argument("--learner", choices=sorted(LEARNER_CONFIGS), default=None,
+                         help="the edge learner, overriding the file's [train] learner "
+                              "(default: the file's, else the world's)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="autospec",
@@ -300,7 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also print TorchRL's INFO lines (quiet by default)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="run the embedded default scenario end to end")
+    demo = sub.add_parser("demo", help="run the default scenario (the shipped or_refine) end "
+                                       "to end")
     demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     demo.set_defaults(func=_cmd_demo)
 
@@ -321,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="processes that learn edges ahead of the search, one core each, at "
                           "most the CPU count (default: the scenario's [search].workers); "
                           "same result")
+    _learner_flag(run)
     run.set_defaults(func=_cmd_run)
 
     show = sub.add_parser("show", help="draw a scenario's abstract graph and layout (no "
@@ -362,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="processes each trial's search learns edges in (default 1; the "
                             "result does not depend on it)")
     sweep.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
+    _learner_flag(sweep)
     sweep.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out; finished trials are not rerun")
     sweep.add_argument("--no-plots", action="store_true", help="skip the comparison plots")
