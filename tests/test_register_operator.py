@@ -33,6 +33,8 @@ B = { centre = [1, 0] }
 C = { centre = [1, 1] }
 [spec]
 formula = "achieve C"
+[reward]
+shaping = "distance"     # the straight line runs into the corner between the four rooms
 [search]
 eval_episodes = 100
 final_episodes = 100
