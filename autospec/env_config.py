@@ -70,7 +70,8 @@ class EnvConfig(ConfigBase):
     edge_horizon: int = setting(20, gt=0)
     """steps allowed for one edge"""
     task_horizon: int = setting(150, gt=0)
-    """steps allowed for the whole task when the composed policy is evaluated"""
+    """steps of a whole-task episode of the monolithic baseline (the composed policy runs each
+    stage for its own edge's horizon instead)"""
     layout: str | None = setting(None, choices=tuple(LAYOUTS), kinds=_ROOMS)
     """a built-in layout (none: a custom ``rows`` x ``cols`` one)"""
     rows: int = setting(3, gt=0, kinds=_ROOMS)
