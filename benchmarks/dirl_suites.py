@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
@@ -131,7 +132,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"{speeds[1]:.0f} after")
     out = Path("benchmarks/results")
     out.mkdir(parents=True, exist_ok=True)
-    summary = {"suite": args.suite, "seeds": args.seeds, "budget_per_edge": args.budget,
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip() or None
+    summary = {"commit": commit, "suite": args.suite, "seeds": args.seeds,
+               "budget_per_edge": args.budget,
                "search_workers": args.search_workers, "trials_at_once": args.workers,
                "ppo_frames_per_s_before_after": [round(v) for v in speeds],
                "rows": rows}
