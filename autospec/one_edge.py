@@ -15,14 +15,17 @@ base env (see :mod:`autospec.envs.edge_task` for the keys).
 
 from __future__ import annotations
 
+import functools
 import inspect
+import operator
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import torch
 
 from autospec.edges import EdgeOutcome, EdgeTask
 from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler
-from autospec.specs import Region, SpecError
+from autospec.specs import Box, Region, SpecError
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.evaluate import EvalResult
 
@@ -59,20 +62,31 @@ def resolve_edge(graph: AbstractGraph, edge: Edge | EdgeKey | str) -> Edge:
     return graph.edge(*key)
 
 
+def free_part(region: Region, free_boxes: Sequence[Box] | None) -> Region:
+    """``region`` without the walls: its intersection with the union of ``free_boxes`` (a
+    world's free space; ``None``: the world has no map and ``region`` is returned as it is).
+    A region over several rooms covers the walls between them, where no episode may begin."""
+    if not free_boxes:
+        return region
+    return region & functools.reduce(operator.or_, free_boxes)
+
+
 def start_sampler(start: Start, scenario: "Scenario", graph: AbstractGraph, edge: Edge,
-                  initial: StartSampler, state_dim: int) -> StartSampler:
-    """Where the edge's episodes begin (see :func:`edge_env`)."""
+                  initial: StartSampler, state_dim: int,
+                  free_boxes: Sequence[Box] | None = None) -> StartSampler:
+    """Where the edge's episodes begin (see :func:`edge_env`); region starts are drawn from
+    the free part of the region when the world's ``free_boxes`` are given."""
     if start is None:
         if edge.source == graph.source:
             return initial
-        return RegionSampler(graph.vertex(edge.source).region, state_dim)
+        return RegionSampler(free_part(graph.vertex(edge.source).region, free_boxes), state_dim)
     if isinstance(start, str):
         if start not in scenario.regions:
             raise SpecError(f"start {start!r}: no such region; defined: "
                             f"{sorted(scenario.regions)}", source=scenario.source)
-        return RegionSampler(scenario.regions[start].region, state_dim)
+        return RegionSampler(free_part(scenario.regions[start].region, free_boxes), state_dim)
     if isinstance(start, Region):
-        return RegionSampler(start, state_dim)
+        return RegionSampler(free_part(start, free_boxes), state_dim)
     if isinstance(start, EdgeOutcome):
         start = start.evaluation
     if isinstance(start, EvalResult):
@@ -100,7 +114,8 @@ def edge_env(scenario: "Scenario | str", edge: Edge | EdgeKey | str, *, num_envs
         scenario's abstract graph (or of ``graph``, e.g. a refined one).
     :param num_envs: batch size of the env.
     :param start: where episodes begin. ``None``: the world's start distribution for an edge out
-        of the graph's source, else uniform over the source vertex's region. A region name of
+        of the graph's source, else uniform over the source vertex's region (its free part,
+        in worlds with walls). A region name of
         the scenario or a :class:`Region`: uniform over it. The arrival states of a trained
         predecessor edge: a ``[k, D]`` tensor, its ``EvalResult`` (``arrival_states``) or its
         ``EdgeOutcome``. Or any sampler ``(n, generator) -> [n, D]``.
@@ -119,7 +134,8 @@ def edge_env(scenario: "Scenario | str", edge: Edge | EdgeKey | str, *, num_envs
     graph = graph if graph is not None else scenario.graph
     e = resolve_edge(graph, edge)
     world = scenario.world()
-    sampler = start_sampler(start, scenario, graph, e, world.initial, world.state_dim)
+    sampler = start_sampler(start, scenario, graph, e, world.initial, world.state_dim,
+                            world.free_boxes)
     task = EdgeTask(sampler, graph.target_region(e), e.safety, world.edge_horizon,
                     world.edge_reward)
     env = task.env_factory(_on_device(world, device))(num_envs)

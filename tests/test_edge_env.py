@@ -83,6 +83,23 @@ def test_start_states_from_a_region_or_from_a_predecessors_arrivals(demo):
         autospec.edge_env(demo, "MID1->GOAL", start=3.5)
 
 
+def test_region_starts_over_several_rooms_avoid_the_walls_between_them():
+    # generated:4 is a `past` task: MID is one box over two rooms, with their wall inside it
+    scenario = load_scenario("generated:4")
+    mid = scenario.regions["MID"].region
+    world = scenario.world()
+    free = world.free_boxes
+    walls = torch.rand(20_000, 2, generator=torch.Generator().manual_seed(0))
+    lo, hi = (torch.as_tensor(b, dtype=torch.float32) for b in mid.bounding_box())
+    inside_mid = mid.contains(lo + walls * (hi - lo))
+    in_free = torch.stack([b.contains(lo + walls * (hi - lo)) for b in free]).any(0)
+    assert bool((inside_mid & ~in_free).any()), "the test needs a region that covers a wall"
+    env = autospec.edge_env(scenario, "MID->GOAL", num_envs=512, seed=0)
+    starts = env.reset()["state"]
+    assert bool(mid.contains(starts).all())
+    assert bool(torch.stack([b.contains(starts) for b in free]).any(0).all())
+
+
 def test_a_scenario_by_name_and_the_cpu_device(demo):
     env = autospec.edge_env("or_refine", "start->MID1", num_envs=4, device="cpu")
     assert env.device == torch.device("cpu") and env.rollout(3).batch_size == (4, 3)
