@@ -35,9 +35,8 @@ from .config import ConfigError, PPOConfig
 from .evaluate import evaluate_best_mode
 from .novelty import VisitCounts
 from .starts import ExploringStarts
-from .protocol import (CurvePoint, MakeEnv, OnBatch, TrainResult, env_device, env_dims,
-                       load_init, make_collector, on_device, resolve_device, same_device,
-                       seeded_env, seeded_torch)
+from .protocol import (CurvePoint, MakeEnv, OnBatch, SeededLearner, TrainResult, env_device,
+                       env_dims, load_init, make_collector, on_device, same_device, seeded_env)
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS", "MinibatchSampler", "DirectWriteModule",
@@ -236,7 +235,7 @@ class SuccessTracker:
                 and float(self.recent.float().mean()) >= target)
 
 
-class PPOLearner:
+class PPOLearner(SeededLearner):
     """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with clipped PPO."""
 
     def __init__(self, config: PPOConfig | None = None, *, on_batch: OnBatch | None = None) -> None:
@@ -260,26 +259,14 @@ class PPOLearner:
         return make_value(obs_dim, cfg.hidden_sizes, cfg.activation,
                           normalize=cfg.normalize_observations, obs_bounds=obs_bounds)
 
-    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator, *,
-              init: dict[str, torch.Tensor] | None = None) -> TrainResult:
-        """Run PPO on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
-
-        ``init``: warm-start actor weights (a ``state_dict`` of :meth:`build_policy`'s
-        architecture; its observation scaler is replaced by this env's); mean and scale are
-        the old edge's, the critic starts fresh. Restarts (``restart_after``) draw fresh weights, not ``init``.
-
-        Stops early when ``config.early_stop_success`` is set and the success rate over the
-        last ``config.early_stop_window`` training episodes reaches it. Torch's global RNG is
-        seeded from ``generator`` inside ``fork_rng`` (:func:`seeded_torch`), so the caller's
-        RNG state is untouched. The networks, the collector's policy and the loss run on
-        ``config.device``; the env keeps its own device and the returned policy is on it.
-        """
-        device = resolve_device(self.config.device)
-        with seeded_torch(generator, self.config.num_threads, device):
-            return self._train(make_env, budget, generator, init, device)
-
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
                init: dict[str, torch.Tensor] | None, device: torch.device) -> TrainResult:
+        """PPO (see :meth:`SeededLearner.train`). ``init``: a ``state_dict`` of
+        :meth:`build_policy`'s architecture (its observation scaler is replaced by this
+        env's); mean and scale are the old edge's, the critic starts fresh, and restarts
+        (``restart_after``) draw fresh weights, not ``init``. Stops early when
+        ``config.early_stop_success`` is set and the success rate over the last
+        ``config.early_stop_window`` training episodes reaches it."""
         cfg, clock = self.config, Clock()
         env = seeded_env(make_env, cfg.num_envs, generator)
         home = env_device(env)                              # where the env's tensors live

@@ -55,7 +55,7 @@ from torchrl.envs import EnvBase
 
 from .config import ConfigError
 
-__all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "MakeEnv", "OnBatch", "save_policy",
+__all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "SeededLearner", "MakeEnv", "OnBatch", "save_policy",
            "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
            "seeded_env",
            "resolve_device", "DEVICES",
@@ -126,6 +126,28 @@ class EdgeLearner(Protocol):
     def build_policy(self, obs_dim: int, action_dim: int) -> TensorDictModule:
         """A fresh (untrained) policy module of the architecture ``train`` returns."""
         ...
+
+
+class SeededLearner:
+    """The public ``train`` shared by the learners here: resolve ``config.device``, seed
+    torch's global RNG from ``generator`` inside ``fork_rng`` (:func:`seeded_torch`, so the
+    caller's RNG state is untouched) with ``config.num_threads`` threads, and run the
+    learner's ``_train``."""
+
+    config: Any
+
+    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator, *,
+              init: dict[str, torch.Tensor] | None = None) -> TrainResult:
+        """Learn on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a
+        batch); ``init``: warm-start actor weights. The networks run on ``config.device``;
+        the env keeps its own device and the returned policy is on it."""
+        device = resolve_device(self.config.device)
+        with seeded_torch(generator, self.config.num_threads, device):
+            return self._train(make_env, budget, generator, init, device)
+
+    def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
+               init: dict[str, torch.Tensor] | None, device: torch.device) -> TrainResult:
+        raise NotImplementedError
 
 
 def load_init(actor: torch.nn.Module, init: dict[str, torch.Tensor] | None,

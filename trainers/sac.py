@@ -18,8 +18,8 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from .config import SACConfig
 from .ppo import ACTIVATIONS, Clock, SuccessTracker, _progress, _report, make_actor
-from .protocol import (MakeEnv, OnBatch, TrainResult, env_device, env_dims, load_init,
-                       make_collector, resolve_device, seeded_env, seeded_torch)
+from .protocol import (MakeEnv, OnBatch, SeededLearner, TrainResult, env_device, env_dims,
+                       load_init, make_collector, seeded_env)
 
 __all__ = ["SACLearner", "make_qvalue"]
 
@@ -32,7 +32,7 @@ def make_qvalue(obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...] = (
     return ValueOperator(net, in_keys=["observation", "action"])
 
 
-class SACLearner:
+class SACLearner(SeededLearner):
     """The :class:`~autospec.trainers.protocol.EdgeLearner` that trains with SAC."""
 
     def __init__(self, config: SACConfig | None = None, *, on_batch: OnBatch | None = None) -> None:
@@ -45,21 +45,10 @@ class SACLearner:
         """A fresh actor of the architecture :meth:`train` returns (for loading weights)."""
         return make_actor(obs_dim, action_dim, self.config.hidden_sizes, self.config.activation)
 
-    def train(self, make_env: MakeEnv, budget: int, generator: torch.Generator, *,
-              init: dict[str, torch.Tensor] | None = None) -> TrainResult:
-        """Run SAC on ``make_env(config.num_envs)`` for ``budget`` frames (rounded up to a batch).
-
-        Torch's global RNG is seeded from ``generator`` inside ``fork_rng``
-        (:func:`seeded_torch`). ``init``: warm-start actor weights (the Q networks start
-        fresh). The networks, the collector's policy and the loss run on ``config.device``;
-        the env keeps its own device and the returned policy is on it.
-        """
-        device = resolve_device(self.config.device)
-        with seeded_torch(generator, self.config.num_threads, device):
-            return self._train(make_env, budget, generator, init, device)
-
     def _train(self, make_env: MakeEnv, budget: int, generator: torch.Generator,
                init: dict[str, torch.Tensor] | None, device: torch.device) -> TrainResult:
+        """SAC (see :meth:`SeededLearner.train`); ``init`` warm-starts the actor, the Q
+        networks start fresh."""
         cfg, clock = self.config, Clock()
         env = seeded_env(make_env, cfg.num_envs, generator)
         home = env_device(env)                              # where the env's tensors live
