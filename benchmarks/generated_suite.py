@@ -25,6 +25,7 @@ from typing import Any
 
 from autospec.envs.tasks import SHAPES, generate_task, task_toml
 from autospec.io import read_json
+from autospec.refine.operators import OPERATOR_ORDER
 from autospec.sweep import parse_seeds, parse_variants, run_sweep
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -56,6 +57,18 @@ def declined_edges(result: dict[str, Any]) -> int:
                                                                         e["target"])]))
 
 
+def operator_account(result: dict[str, Any]) -> dict[str, dict[str, int]]:
+    """Per operator of a run: how often it was tried, declined (no proposal) and accepted."""
+    account: dict[str, dict[str, int]] = defaultdict(lambda: {"tried": 0, "declined": 0,
+                                                              "accepted": 0})
+    for a in result.get("refinements", []):
+        row = account[a["operator"]]
+        row["tried"] += 1
+        row["declined"] += bool(a["declined"])
+        row["accepted"] += bool(a["accepted"])
+    return dict(account)
+
+
 def _pm(xs: list[float], fmt: str = ".3f") -> str:
     if not xs:
         return "-"
@@ -82,6 +95,7 @@ def collect(seeds: list[int], variants: list[str], runs: Path) -> list[dict[str,
             row[f"{v}_wall_s"] = float(res["wall_time_s"])
             if v == "autospec":
                 row["autospec_declined_edges"] = declined_edges(res)
+                row["autospec_operators"] = operator_account(res)
         rows.append(row)
     return rows
 
@@ -110,6 +124,19 @@ def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
         far = [r["seed"] for r in both if r["autospec_success"] < r["dirl_success"] - NOISE]
         lines.append(f"- seeds where AutoSpec < DiRL: {len(below)} of {len(both)} "
                      f"{below or ''}; by more than {NOISE}: {len(far)} {far or ''}")
+    if "autospec" in variants:
+        lines += ["", "What the operators did, per shape (tried / declined / accepted, "
+                  "summed over the shape's AutoSpec runs):", "",
+                  "| shape | " + " | ".join(OPERATOR_ORDER) + " |",
+                  "|" + "---|" * (1 + len(OPERATOR_ORDER))]
+        for name, rs in groups:
+            total: dict[str, list[int]] = {op: [0, 0, 0] for op in OPERATOR_ORDER}
+            for r in rs:
+                for op, c in r.get("autospec_operators", {}).items():
+                    t = total.setdefault(op, [0, 0, 0])
+                    t[0], t[1], t[2] = t[0] + c["tried"], t[1] + c["declined"], t[2] + c["accepted"]
+            lines.append(f"| {name} | " + " | ".join("/".join(map(str, total[op]))
+                                                     for op in OPERATOR_ORDER) + " |")
     lines += ["", "Per task:", "", "| seed | shape | oracle bound | only refinement | " +
               " | ".join(variants) + " |", "|" + "---|" * (4 + len(variants))]
     for r in rows:
@@ -121,6 +148,7 @@ def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
 
 
 def to_csv(rows: list[dict[str, Any]]) -> str:
+    rows = [{k: v for k, v in r.items() if not isinstance(v, dict)} for r in rows]
     columns = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("seed", "shape"), k))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, columns)

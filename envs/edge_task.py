@@ -53,7 +53,7 @@ from autospec.settings import ConfigBase, setting
 from autospec.specs import EVERYTHING, Region, SpecError
 
 from .geodesic import GeodesicField, geodesic_field
-from .samplers import StartSampler
+from .samplers import NearTargetSampler, StartSampler
 
 __all__ = [
     "EdgeReward",
@@ -284,6 +284,34 @@ class EdgeTaskTransform(Transform):
 
     def _potential(self, rho: torch.Tensor) -> torch.Tensor:
         return rho.clamp(-self.scale, self.scale) / self.scale
+
+    def near_target_sampler(self, base_env: EnvBase, starts: int = 256
+                            ) -> NearTargetSampler | None:
+        """Free, safe states no farther from the target (by the reward's distance) than the
+        farthest of ``starts`` draws of ``base_env``'s start sampler: what exploring starts
+        draw from near the target. None where the world has no map of its free space (only
+        rooms worlds have one) or no start state can reach the target."""
+        layout = getattr(base_env, "layout", None)
+        sampler = getattr(base_env, "start_sampler", None)
+        if not hasattr(layout, "free_boxes") or sampler is None:
+            return None
+        distance = self._distance
+        first = sampler(starts, torch.Generator().manual_seed(0)).to(torch.float32).cpu()
+        d = distance(first)
+        d = d[torch.isfinite(d)]
+        if not d.numel() or float(d.max()) <= 0:
+            return None
+        return NearTargetSampler(tuple(layout.free_boxes()), self.target, self.safety,
+                                 distance, float(d.max()))
+
+    def _distance(self, state: torch.Tensor) -> torch.Tensor:
+        """Distance to the target as the reward measures it (0 inside)."""
+        rho = self.target.robustness(state).to(torch.float32)
+        straight = (-rho).clamp(min=0.0)
+        if self.geodesic is None:
+            return straight
+        return torch.where(rho > 0, torch.zeros_like(rho),
+                           torch.maximum(straight, self.geodesic(state).to(torch.float32)))
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError("EdgeTaskTransform needs the env step (it shapes rewards and "

@@ -10,14 +10,14 @@ so the start distribution belongs to the env. The samplers here draw on the gene
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 import torch
 
-from autospec.specs import Region, SpecError
+from autospec.specs import Box, Region, SpecError
 
 __all__ = ["StartSampler", "RegionSampler", "StateSetSampler", "FixedSampler",
-           "StartSamplerSlot"]
+           "NearTargetSampler", "StartSamplerSlot"]
 
 
 class StartSampler(Protocol):
@@ -71,6 +71,48 @@ class FixedSampler:
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
         return self.state.to(generator.device, torch.float32).expand(n, -1).clone()
+
+
+@dataclass(frozen=True, eq=False)
+class NearTargetSampler:
+    """Uniform over the free, safe states outside the target that are at most ``radius`` from
+    it under ``distance`` (rejection sampling from the free boxes, weighted by area).
+
+    ``distance`` maps states ``[k, D]`` to their distance to the target ``[k]`` (the edge
+    reward's own measure: the geodesic field, or the straight line); ``inf`` where the target
+    cannot be reached. Exploring starts draw from it (``trainers/starts.py``)."""
+
+    free_boxes: tuple[Box, ...]
+    target: Region
+    safety: Region
+    distance: Callable[[torch.Tensor], torch.Tensor]
+    radius: float
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        gen = generator
+        if generator.device.type != "cpu":
+            seed = int(torch.randint(2**62, (), generator=generator, device=generator.device))
+            gen = torch.Generator().manual_seed(seed)
+        lo = torch.tensor([b.lo for b in self.free_boxes], dtype=torch.float64)
+        hi = torch.tensor([b.hi for b in self.free_boxes], dtype=torch.float64)
+        area = (hi - lo).prod(-1)
+        chunks, got = [], 0
+        for _ in range(64):
+            m = max(4 * n, 1024)
+            box = torch.multinomial(area, m, replacement=True, generator=gen)
+            x = (lo[box] + torch.rand(m, lo.shape[1], generator=gen, dtype=torch.float64)
+                 * (hi[box] - lo[box])).to(torch.float32)
+            d = self.distance(x)
+            keep = ((d <= self.radius) & torch.isfinite(d) & self.safety.contains(x)
+                    & ~self.target.contains(x))
+            chunks.append(x[keep])
+            got += int(keep.sum())
+            if got >= n:
+                break
+        if got < n:
+            raise SpecError(f"NearTargetSampler: only {got} of the draws lie within "
+                            f"{self.radius:g} of the target in free, safe space")
+        return torch.cat(chunks)[:n].to(generator.device)
 
 
 class StartSamplerSlot:

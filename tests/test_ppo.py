@@ -448,3 +448,30 @@ def test_training_skips_tensordicts_per_output_pandas_lookup(monkeypatch) -> Non
     result = PPOLearner(cfg).train(toy_edge_factory(), 1024, torch.Generator().manual_seed(0))
     assert result.info["gradient_steps"] == 32
     assert calls.count("pandas") < result.info["gradient_steps"] / 2    # a fixed few, in set-up
+
+
+def test_budget_extension_goes_on_only_while_the_success_rate_rises():
+    from autospec.trainers.ppo import BudgetExtension
+
+    def stop_at(ext: BudgetExtension, rate_of) -> int:
+        return next(i + 1 for i in range(10_000) if not ext.go_on(i, rate_of(i + 1)))
+
+    assert stop_at(BudgetExtension(100, 0.0), lambda done: 0.5) == 100   # off: the budget
+    # rising by quarters of the budget: 0.1 at 75, 0.2 at 100, 0.3 at 125, flat at 150
+    rising = lambda done: 0.1 if done <= 75 else 0.2 if done <= 100 else 0.3
+    assert stop_at(BudgetExtension(100, 1.0), rising) == 150
+    assert stop_at(BudgetExtension(100, 1.0), lambda done: done / 1000) == 200  # the cap
+    assert stop_at(BudgetExtension(100, 1.0), lambda done: 0.0) == 100   # never succeeded
+    assert stop_at(BudgetExtension(100, 1.0), lambda done: 0.9 - done / 1000) == 100
+
+
+def test_a_rising_edge_trains_past_its_budget_while_its_success_rate_rises():
+    make_env = nine_rooms_edge_factory()[0]
+    cfg = PPOConfig(num_envs=64, frames_per_batch=512, minibatch_size=256, explore_starts=0.0,
+                    budget_extension=1.0)
+    result = PPOLearner(cfg).train(make_env, 16384, torch.Generator().manual_seed(0))
+    batches = result.info["extended_batches"]        # the budget is 32 batches, a step 8
+    assert batches > 0 and result.env_steps == 16384 + 512 * batches <= 2 * 16384
+    rate = [p.window_success_rate or 0.0 for p in result.curve]
+    for done in range(32, len(rate), 8):             # each step taken followed a rise
+        assert rate[done - 1] > max(rate[done - 9], 0.0)

@@ -130,3 +130,51 @@ def test_cell_draws_spread_over_where_training_has_been():
         ExploringStarts(FixedSampler(ORIGIN), 0.5, cells=-1)
     with pytest.raises(ConfigError, match="explore_starts_cells_per_dim"):
         PPOConfig.preset("fast", explore_starts_cells_per_dim=-2)
+
+
+def _lava_edge_env(num_envs: int = 8):
+    """9 rooms, R00 -> R20 ensuring !LAVA (a ball in the middle of the room between)."""
+    from autospec.envs.edge_task import EdgeReward
+    from autospec.specs import Ball, Complement
+
+    lava = Ball([14.0, 4.0], 1.5)
+    env = make_edge_env(RoomsEnv(NINE_ROOMS, num_envs), NINE_ROOMS.room_centre(2, 0),
+                        Complement(lava), RegionSampler(NINE_ROOMS.room_centre(0, 0), 2),
+                        horizon=40, reward=EdgeReward(shaping="geodesic"))
+    return env, lava
+
+
+def test_near_target_starts_are_free_safe_states_no_farther_than_the_edge_starts():
+    from autospec.envs.rooms import in_free_space, layout_tensors
+
+    env, lava = _lava_edge_env()
+    task = env.transform[0]
+    near = task.near_target_sampler(env.base_env)
+    starts = env.base_env.start_sampler(256, torch.Generator().manual_seed(0))
+    assert near.radius == pytest.approx(float(task._distance(starts).max()))
+    x = near(4000, torch.Generator().manual_seed(1))
+    assert x.shape == (4000, 2)
+    assert bool(in_free_space(x, layout_tensors(NINE_ROOMS)).all())
+    assert not bool(lava.contains(x).any()) and not bool(task.target.contains(x).any())
+    d = task._distance(x)
+    assert bool((d <= near.radius).all() and (d > 0).all())
+    # uniform over that set: states right beside the target and as far as the start rooms
+    assert float(d.min()) < 2.0 and float(d.max()) > near.radius - 2.0
+    # the same generator seed gives the same states
+    assert torch.equal(x, near(4000, torch.Generator().manual_seed(1)))
+
+
+def test_a_share_of_exploring_starts_comes_from_near_the_target_and_is_not_counted_as_own():
+    env, _ = _lava_edge_env(num_envs=4)
+    starts = ExploringStarts.install(env, 0.5, near_share=0.5)
+    assert starts.near is not None and starts.pool is None
+    gen = torch.Generator().manual_seed(0)
+    drawn = starts(4000, gen)
+    issued = starts.issued_by_pool(drawn)
+    # no pool yet: only the near-target quarter replaces the edge's own starts
+    assert 0.2 < float(issued.float().mean()) < 0.3
+    assert bool(NINE_ROOMS.room_centre(0, 0).contains(drawn[~issued]).all())
+    assert not bool(NINE_ROOMS.room_centre(0, 0).contains(drawn[issued]).all())
+    # without a map of the free space there is nothing near the target to draw from
+    plain = ExploringStarts.install(env, 0.5, near_share=0.0)
+    assert plain.near is None

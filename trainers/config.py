@@ -80,6 +80,10 @@ class PPOConfig(ConfigBase):
     explore_starts: float = setting(0.5, ge=0, lt=1)
     """fraction of training episodes that start at a state recent training episodes visited
     safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
+    explore_starts_near_target: float = setting(0.0, ge=0, le=1)
+    """share of the exploring starts drawn uniformly from the free, safe states no farther
+    from the target than the edge's start states (rooms worlds, which map their free space;
+    see `trainers/starts.py`); the rest come from the visited states"""
     explore_starts_cells_per_dim: int = setting(0, ge=0)
     """how exploring starts pick a visited state: 0 uniformly; ``G > 0`` a uniform cell of a
     ``G``-per-dimension grid over the visited states first, then a state in it (spreads the
@@ -99,6 +103,11 @@ class PPOConfig(ConfigBase):
     early_stop_success: float | None = setting(None, gt=0, le=1)
     """stop once the training success rate of the last `early_stop_window` episodes (those
     that began at the edge's own start states) reaches this (None: use the whole budget)"""
+    budget_extension: float = setting(0.0, ge=0)
+    """keep training past the budget, by up to this fraction of it, while the success rate
+    is still rising: at the budget and after every further quarter of it, training goes on
+    only if the rolling success rate (`early_stop_window`) is above zero and above what it was
+    a quarter of the budget before (0: stop at the budget)"""
     early_stop_window: int = setting(500, gt=0)
     """episodes the early-stop success rate is taken over (it needs that many finished)"""
     early_stop_check: int = setting(256, ge=0)

@@ -271,7 +271,8 @@ class PPOLearner(SeededLearner):
         env = seeded_env(make_env, cfg.num_envs, generator)
         home = env_device(env)                              # where the env's tensors live
         starts = ExploringStarts.install(env, cfg.explore_starts,
-                                         cfg.explore_starts_cells_per_dim)
+                                         cfg.explore_starts_cells_per_dim,
+                                         cfg.explore_starts_near_target)
         counts = (VisitCounts(cfg.explore_bonus_cell_side, cfg.explore_bonus)
                   if cfg.explore_bonus else None)
         obs_dim, action_dim = env_dims(env)
@@ -288,8 +289,9 @@ class PPOLearner(SeededLearner):
         optim = make_adam(loss_fn.parameters(), cfg.lr)
         sampler = MinibatchSampler(cfg.frames_per_batch, cfg.minibatch_size)
         n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
+        extension = BudgetExtension(n_batches, cfg.budget_extension)
         collector = make_collector(env, actor, device, frames_per_batch=cfg.frames_per_batch,
-                                   total_frames=n_batches * cfg.frames_per_batch)
+                                   total_frames=extension.max_batches * cfg.frames_per_batch)
         tracker, curve = SuccessTracker(cfg.early_stop_window, starts), []
         env_steps, stopped, losses = 0, False, {}
         restarts, last_success, any_success, gave_up = 0, 0, 0, False
@@ -345,6 +347,8 @@ class PPOLearner(SeededLearner):
                     losses = _gradient_step(loss_fn, optim, flat[index], cfg.max_grad_norm)
                     gradient_steps += 1
             update_s += time.perf_counter() - t_update
+            if not extension.go_on(i, tracker.window_rate):
+                break                                       # the budget, and no longer rising
         collector.shutdown()
         if bar is not None:
             bar.close()
@@ -356,7 +360,34 @@ class PPOLearner(SeededLearner):
                                  "cells_visited": counts.cells_visited if counts else None,
                                  "last_losses": losses, "stopped_by_hook": hook_stop,
                                  "update_s": update_s, "gradient_steps": gradient_steps,
+                                 "extended_batches": max(0, len(curve) - n_batches),
                                  "config": cfg.to_dict()})
+
+
+class BudgetExtension:
+    """When training may go on past its budget of ``batches`` (``PPOConfig.budget_extension``):
+    in steps of a quarter of the budget, up to ``fraction`` of it, each taken only while the
+    rolling success rate is above zero and above its value one step before."""
+
+    def __init__(self, batches: int, fraction: float) -> None:
+        self.batches = batches
+        self.step = max(1, batches // 4)
+        self.max_batches = batches + int(round(fraction * batches))
+        self.rates: dict[int, float] = {}
+
+    def go_on(self, i: int, rate: float | None) -> bool:
+        """Whether batch ``i`` (0-based, just collected) is followed by another."""
+        done = i + 1
+        if done >= self.max_batches:
+            return False
+        if done < self.batches - self.step:
+            return True
+        if (self.batches - done) % self.step == 0:
+            self.rates[done] = rate if rate is not None else 0.0
+        if done < self.batches or (done - self.batches) % self.step:
+            return True
+        now, before = self.rates[done], self.rates.get(done - self.step, 0.0)
+        return now > 0.0 and now > before
 
 
 def _gradient_step(loss_fn: ClipPPOLoss, optim: torch.optim.Optimizer, batch: TensorDictBase,

@@ -10,6 +10,12 @@ the task. Evaluation is unaffected: it always starts from the edge's own start s
 the early-stop success rate only counts training episodes that started there
 (:meth:`ExploringStarts.issued_by_pool` tells them apart).
 
+Where the policy stops short of an obstacle (lava on the way, say) the visited states never
+pass it. In worlds with a map of their free space a share of the exploring starts is therefore
+drawn uniformly from the free, safe states no farther from the target than the edge's own
+start states (:class:`~autospec.envs.samplers.NearTargetSampler`): near the target episodes
+succeed from the first batch on, and the critic learns the way back from there.
+
 Randomness: every draw uses the generator the env passes to its start sampler, so runs stay
 reproducible; the pool itself is filled deterministically (the newest states are kept).
 """
@@ -39,7 +45,8 @@ class ExploringStarts:
     """
 
     def __init__(self, base: StartSampler, fraction: float, pool_size: int = 8192,
-                 cells: int = 0) -> None:
+                 cells: int = 0, near: StartSampler | None = None,
+                 near_share: float = 0.0) -> None:
         if not 0.0 < fraction < 1.0:
             raise ValueError(f"ExploringStarts: fraction must lie in (0, 1), got {fraction}")
         if cells < 0:
@@ -48,18 +55,28 @@ class ExploringStarts:
         self.fraction = float(fraction)
         self.pool_size = int(pool_size)
         self.cells = int(cells)
+        self.near = near if near_share > 0 else None
+        self.near_share = float(near_share)
         self.pool: torch.Tensor | None = None
         self._issued: torch.Tensor | None = None
         self._by_cell: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     @classmethod
-    def install(cls, env: EnvBase, fraction: float, cells: int = 0) -> "ExploringStarts | None":
+    def install(cls, env: EnvBase, fraction: float, cells: int = 0,
+                near_share: float = 0.0) -> "ExploringStarts | None":
         """Wrap the start sampler of ``env``'s base env (None when ``fraction`` is 0 or the env
-        has no start sampler to wrap)."""
+        has no start sampler to wrap); ``near_share`` of the exploring starts come from near
+        the target where the edge task can say where that is."""
         base_env = getattr(env, "base_env", env)
         if fraction <= 0.0 or not hasattr(base_env, "set_start_sampler"):
             return None
-        starts = cls(base_env.start_sampler, fraction, cells=cells)
+        near = None
+        if near_share > 0:
+            for t in getattr(env, "transform", ()):
+                if hasattr(t, "near_target_sampler"):
+                    near = t.near_target_sampler(base_env)
+        starts = cls(base_env.start_sampler, fraction, cells=cells, near=near,
+                     near_share=near_share)
         base_env.set_start_sampler(starts)
         return starts
 
@@ -77,15 +94,22 @@ class ExploringStarts:
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
         out = self.base(n, generator).clone()
-        if self.pool is None:
+        if self.pool is None and self.near is None:
             return out
-        pick = torch.rand(n, generator=generator) < self.fraction
-        k = int(pick.sum())
-        if k:
-            drawn = self._draw_pool(k, generator)
-            out[pick] = drawn.to(out.dtype)
-            issued = drawn if self._issued is None else torch.cat((self._issued, drawn))
-            self._issued = issued[-self.pool_size:]
+        u = torch.rand(n, generator=generator)
+        pick = u < self.fraction
+        near = pick & (u < self.fraction * self.near_share) if self.near is not None else None
+        if near is not None:
+            pick = pick & ~near
+        if self.pool is None:
+            pick = torch.zeros_like(pick)
+        for rows, draw in ((pick, self._draw_pool), (near, self.near)):
+            k = int(rows.sum()) if rows is not None else 0
+            if k:
+                drawn = draw(k, generator).to(out.device)
+                out[rows] = drawn.to(out.dtype)
+                issued = drawn if self._issued is None else torch.cat((self._issued, drawn))
+                self._issued = issued[-self.pool_size:]
         return out
 
     def observe(self, data: TensorDictBase) -> None:
