@@ -80,7 +80,7 @@ class PPOConfig(ConfigBase):
     explore_starts: float = setting(0.5, ge=0, lt=1)
     """fraction of training episodes that start at a state recent training episodes visited
     safely instead of at the edge's start states (0: off; see `trainers/starts.py`)"""
-    explore_starts_near_target: float = setting(0.0, ge=0, le=1)
+    explore_starts_near_target: float = setting(1.0, ge=0, le=1)
     """share of the exploring starts drawn uniformly from the free, safe states no farther
     from the target than the edge's start states (rooms worlds, which map their free space;
     see `trainers/starts.py`); the rest come from the visited states"""
@@ -103,7 +103,7 @@ class PPOConfig(ConfigBase):
     early_stop_success: float | None = setting(None, gt=0, le=1)
     """stop once the training success rate of the last `early_stop_window` episodes (those
     that began at the edge's own start states) reaches this (None: use the whole budget)"""
-    budget_extension: float = setting(0.0, ge=0)
+    budget_extension: float = setting(1.0, ge=0)
     """keep training past the budget, by up to this fraction of it, while the success rate
     is still rising: at the budget and after every further quarter of it, training goes on
     only if the rolling success rate (`early_stop_window`) is above zero and above what it was
@@ -155,9 +155,10 @@ class PPOConfig(ConfigBase):
 
 PPO_PRESETS: dict[str, dict[str, Any]] = {
     # the field defaults: the batched env, 256 copies x 8 steps per update, 4 epochs of 4
-    # minibatches of 512, a larger constant learning rate. Exploring starts and network
-    # restarts get PPO past edges whose reward leads into a dead end, rewards are scaled so
-    # that the critic's targets stay O(1), and an early stop is confirmed by fresh episodes
+    # minibatches of 512, a larger constant learning rate. Exploring starts (near the target
+    # where the world maps its free space), network restarts and budgets that go on while success still rises
+    # get PPO past edges whose reward leads into a dead end, rewards are scaled so that the
+    # critic's targets stay O(1), and an early stop is confirmed by fresh episodes
     # (docs/results.md has the evidence).
     "fast": {},
     # stable-baselines3 PPO as used in the paper: one env copy, 2048 steps per update,
@@ -166,7 +167,7 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
                   lr=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_epsilon=0.2,
                   entropy_coeff=0.0, critic_coeff=0.5, max_grad_norm=0.5, hidden_sizes=(64, 64),
                   explore_starts=0.0, restart_after=0, give_up_after=0, early_stop_check=0,
-                  early_stop_trigger=1.0, reward_scale=1.0),
+                  early_stop_trigger=1.0, reward_scale=1.0, budget_extension=0.0),
 }
 PPOConfig.PRESETS = PPO_PRESETS
 
