@@ -15,7 +15,8 @@ from autospec.specs import Box
 from toy_envs import TARGET, nine_rooms_edge_factory, toy_edge_factory
 
 # a small batched setting that learns the toy edge in a few seconds
-SMALL = dict(num_envs=128, frames_per_batch=2048, minibatch_size=512, num_epochs=4, lr=1e-3)
+SMALL = dict(num_envs=128, frames_per_batch=2048, minibatch_size=512, num_epochs=4, lr=1e-3,
+             budget_extension=0.0)   # these tests check the budget is what is spent
 
 
 # ------------------------------------------------------------------------------ config
@@ -444,7 +445,7 @@ def test_training_skips_tensordicts_per_output_pandas_lookup(monkeypatch) -> Non
 
     monkeypatch.setattr(importlib.util, "find_spec", counting)
     cfg = PPOConfig.preset("fast", num_envs=64, frames_per_batch=256, minibatch_size=64,
-                           num_epochs=2)
+                           num_epochs=2, budget_extension=0.0)
     result = PPOLearner(cfg).train(toy_edge_factory(), 1024, torch.Generator().manual_seed(0))
     assert result.info["gradient_steps"] == 32
     assert calls.count("pandas") < result.info["gradient_steps"] / 2    # a fixed few, in set-up
