@@ -14,13 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from autospec.sweep import parse_seeds
+from benchmarks import current_commit
 
 SCENARIO = """
 name = "{name}"
@@ -132,8 +132,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"{speeds[1]:.0f} after")
     out = Path("benchmarks/results")
     out.mkdir(parents=True, exist_ok=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or None
+    commit = current_commit()
     summary = {"commit": commit, "suite": args.suite, "seeds": args.seeds,
                "budget_per_edge": args.budget,
                "search_workers": args.search_workers, "trials_at_once": args.workers,

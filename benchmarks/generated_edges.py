@@ -21,12 +21,13 @@ import argparse
 import json
 import multiprocessing as mp
 import platform
-import subprocess
 import time
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from benchmarks import current_commit
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ONE_ROOM = 12.0
@@ -119,14 +120,6 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     from autospec.sweep import parse_seeds
 
@@ -156,7 +149,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "budget": args.budget or SearchConfig().edge_budget,
             "eval_episodes": args.eval_episodes or SearchConfig().eval_episodes,
             "workers": args.workers, "machine": f"{platform.machine()} x{mp.cpu_count()} cores",
-            "commit": _commit(), "wall_s": round(time.perf_counter() - t0, 1)}
+            "commit": current_commit(), "wall_s": round(time.perf_counter() - t0, 1)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps({"meta": meta, "summary": summary(rows),

@@ -21,8 +21,10 @@ import io
 import statistics
 from collections import defaultdict
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
+from benchmarks import current_commit
 from autospec.envs.tasks import SHAPES, generate_task, task_toml
 from autospec.io import read_json
 from autospec.refine.operators import OPERATOR_ORDER
@@ -76,11 +78,15 @@ def _pm(xs: list[float], fmt: str = ".3f") -> str:
     return f"{statistics.fmean(xs):{fmt}} ± {sd:{fmt}}"
 
 
-def collect(seeds: list[int], variants: list[str], runs: Path) -> list[dict[str, Any]]:
-    """One row per task seed: the task's annotations and each variant's result."""
+def collect(seeds: list[int], variants: list[str],
+            runs: Path | Sequence[Path]) -> list[dict[str, Any]]:
+    """One row per task seed: the task's annotations and each variant's result (from the
+    first of the sweep folders ``runs`` that holds the task)."""
+    folders = [runs] if isinstance(runs, Path) else list(runs)
     rows = []
     for s in seeds:
         task = generate_task(s)
+        runs = next((f for f in folders if (f / task.name).is_dir()), folders[0])
         row: dict[str, Any] = {"seed": s, "shape": task.shape, "variant": task.variant,
                                "oracle_bound": task.oracle.bound,
                                "only_refinement": task.oracle.only_refinement,
@@ -171,8 +177,13 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--note", default="", help="a sentence added to the results file")
     ap.add_argument("--results", default=str(RESULTS / "generated"),
                     help="writes RESULTS.md and RESULTS.csv")
+    ap.add_argument("--collect", nargs="+", default=None, metavar="OUT",
+                    help="run nothing: write the results from these earlier --out folders")
     args = ap.parse_args(argv)
     seeds, variants = parse_seeds(args.seeds), parse_variants(args.variants)
+    if args.collect:
+        rows = collect(seeds, variants, [Path(d) / "sweep" for d in args.collect])
+        return _write(rows, variants, args, "none (all defaults)")
     search: dict[str, Any] = {}
     if args.edge_budget is not None:
         search["edge_budget"] = args.edge_budget
@@ -185,11 +196,16 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
               plots=False)
     rows = collect(seeds, variants, out / "sweep")
     config = ", ".join(f"{k} = {v}" for k, v in search.items()) or "none (all defaults)"
+    return _write(rows, variants, args, config)
+
+
+def _write(rows: list[dict[str, Any]], variants: list[str], args: argparse.Namespace,
+           config: str) -> list[dict[str, Any]]:
     note = (f"{len(rows)} task seeds ({args.seeds}), run seed 0 each, variants "
             f"{', '.join(variants)}; [search] overrides: {config}. Oracle bound: the best "
             f"path of the original graph under greedy geodesic descent "
             f"(`autospec.envs.tasks`). Success: end-to-end on the original specification."
-            + (f" {args.note}" if args.note else ""))
+            + (f" {args.note}" if args.note else "") + f" Commit {current_commit()}.")
     Path(args.results).parent.mkdir(parents=True, exist_ok=True)
     Path(f"{args.results}.md").write_text(markdown(rows, variants, note))
     Path(f"{args.results}.csv").write_text(to_csv(rows))
