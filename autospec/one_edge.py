@@ -15,16 +15,14 @@ base env (see :mod:`autospec.envs.edge_task` for the keys).
 
 from __future__ import annotations
 
-import functools
 import inspect
-import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import torch
 
 from autospec.edges import EdgeOutcome, EdgeTask
-from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler
+from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler, free_part
 from autospec.specs import Box, Region, SpecError
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.evaluate import EvalResult
@@ -60,15 +58,6 @@ def resolve_edge(graph: AbstractGraph, edge: Edge | EdgeKey | str) -> Edge:
         raise SpecError(f"no edge {key[0]}->{key[1]} in the graph; its edges: "
                         f"{[str(e) for e in graph.edges]}")
     return graph.edge(*key)
-
-
-def free_part(region: Region, free_boxes: Sequence[Box] | None) -> Region:
-    """``region`` without the walls: its intersection with the union of ``free_boxes`` (a
-    world's free space; ``None``: the world has no map and ``region`` is returned as it is).
-    A region over several rooms covers the walls between them, where no episode may begin."""
-    if not free_boxes:
-        return region
-    return region & functools.reduce(operator.or_, free_boxes)
 
 
 def start_sampler(start: Start, scenario: "Scenario", graph: AbstractGraph, edge: Edge,

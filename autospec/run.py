@@ -222,7 +222,7 @@ def _run_locked(scenario: Scenario, config: Any, run_info: dict[str, Any], seed:
                 metrics(name, value, x)
             metrics("search/env_steps", step, step)
             metrics("search/edges", len(s.edge_records), step)
-        if bar is not None:
+        if bar is not None and rec.status != "evidence":   # no path goes through evidence
             bar.edge_done(rec.source, rec.target, rec.success_probability)
         atomic_write_json(out / "curves.json", {"progress": progress, "edges": [
             {"source": r.source, "target": r.target, "key": r.key, "curve": r.curve}

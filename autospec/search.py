@@ -34,9 +34,10 @@ from typing import Any, Callable, ClassVar
 import torch
 
 from autospec.edges import EdgeCache, EdgeOutcome, EdgeTask, WarmStart, edge_generator
-from autospec.envs.samplers import StartSampler, StateSetSampler
+from autospec.envs.samplers import RegionSampler, StartSampler, StateSetSampler, free_part
 from autospec.refine.operators import OPERATOR_ORDER, RefineOptions, candidates, operator_names
 from autospec.settings import ConfigBase, setting
+from autospec.specs import SpecError
 from autospec.specs.graph import AbstractGraph, Edge, EdgeKey
 from autospec.trainers.evaluate import evaluate
 from autospec.trainers.protocol import EdgeLearner
@@ -99,7 +100,8 @@ class EdgeRecord:
     train_steps: int
     wall_time_s: float
     status: str
-    """"learned" or "bad" (no successful evaluation episode)"""
+    """"learned", "bad" (no successful evaluation episode) or "evidence" (learned from all of
+    the source region, only for the refinement operators' rollouts)"""
     reason: str = ""
     key: str = ""
     curve: list[dict[str, Any]] = field(default_factory=list)
@@ -257,7 +259,9 @@ class Search:
                 self._prefetch(graph, out(v), speculative=True)
 
     def _learn(self, graph: AbstractGraph, edge: Edge, start: StartSampler,
-               warm: WarmStart | None) -> EdgeOutcome:
+               warm: WarmStart | None, *, evidence: bool = False) -> EdgeOutcome:
+        """Learn (or look up) the edge task; ``evidence``: learned only for the refinement
+        operators' rollouts, recorded with status "evidence" (no path uses it)."""
         task = self._task(graph, edge, start, warm)
         if self.on_edge_start is not None:
             self.on_edge_start(edge)
@@ -268,8 +272,10 @@ class Search:
             bad = ev.successes == 0
             rec = EdgeRecord(edge.source, edge.target, ev.p, ev.ci,
                              self.cache.env_steps - before, out.train_steps, out.train_wall_s,
-                             "bad" if bad else "learned",
+                             "evidence" if evidence else "bad" if bad else "learned",
                              out.info.get("unreachable")
+                             or (f"learned from all of {edge.source}, as evidence for the "
+                                 f"refinement operators" if evidence else "")
                              or (f"no success in {ev.n} evaluation episodes" if bad else ""),
                              out.key, out.curve)
             self.edge_records[out.key] = rec
@@ -362,6 +368,8 @@ class Search:
         options = self.config.refinement
         cands = list(candidates(graph, edge.key, out.evaluation.buffer, options,
                                 operators=self.config.operators))
+        if all(c.graph is None for c in cands) and out.evaluation.successes == 0:
+            cands = self._wider_evidence(graph, edge, cands)
         own = self._arrived(out)             # the refined edge's tightened copies start from it
         refined = None if own is None else (edge.key, own)
         self._prefetch_candidates(graph, cands, start, parent, refined)
@@ -405,6 +413,39 @@ class Search:
             return best.graph
         self.log(f"    no refinement of {edge} helped; the edge stays as it is")
         return None
+
+    def _wider_evidence(self, graph: AbstractGraph, edge: Edge, declined: list) -> list:
+        """Candidates from rollouts that begin anywhere in the source vertex's region.
+
+        An edge that never succeeds from where the path into its source arrives gives every
+        operator nothing to work from (PastRefine needs successful and failed starts, the
+        hull operators successful rollouts). Learned again from uniform starts over the free
+        part of ``β(u)``, its rollouts may show which part of ``β(u)`` can reach the target.
+        What the operators then propose is scored from the real arrivals, as always, and is
+        sound whatever the evidence (each operator only shrinks regions or adds paths). The
+        declined candidates stay when there is no such region (the graph's source, a world
+        without a map) or the wider rollouts never succeed either."""
+        if edge.source == graph.source or self.world.free_boxes is None:
+            return declined
+        region = free_part(graph.vertex(edge.source).region, self.world.free_boxes)
+        try:
+            wide = self._learn(graph, edge, RegionSampler(region, self.world.state_dim), None,
+                               evidence=True)
+        except SpecError as e:                        # an unbounded or too thin region
+            self.log(f"    no wider evidence for {edge}: {e}")
+            return declined
+        if wide.evaluation.successes == 0:
+            self.log(f"    {edge} never succeeds from anywhere in {edge.source} either")
+            return declined
+        self.log(f"    every operator declined; {edge} learned again from all of "
+                 f"{edge.source} succeeds from {wide.p:.0%} of it: its rollouts are the evidence")
+        cands = list(candidates(graph, edge.key, wide.evaluation.buffer, self.config.refinement,
+                                operators=self.config.operators))
+        for cand in cands:
+            cand.record.evidence["rollouts_from"] = f"uniform over {edge.source}"
+        return [c for c in declined if c.record.operator not in
+                {k.record.operator for k in cands if k.graph is not None}] + \
+            [c for c in cands if c.graph is not None]
 
     def _prefetch_candidates(self, graph: AbstractGraph, cands: list,
                              start: dict[str, StartSampler], parent: dict[str, Edge],

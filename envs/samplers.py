@@ -9,6 +9,9 @@ so the start distribution belongs to the env. The samplers here draw on the gene
 
 from __future__ import annotations
 
+import functools
+import operator
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -17,7 +20,7 @@ import torch
 from autospec.specs import Box, Region, SpecError
 
 __all__ = ["StartSampler", "RegionSampler", "StateSetSampler", "FixedSampler",
-           "NearTargetSampler", "StartSamplerSlot"]
+           "NearTargetSampler", "StartSamplerSlot", "free_part"]
 
 
 class StartSampler(Protocol):
@@ -113,6 +116,15 @@ class NearTargetSampler:
             raise SpecError(f"NearTargetSampler: only {got} of the draws lie within "
                             f"{self.radius:g} of the target in free, safe space")
         return torch.cat(chunks)[:n].to(generator.device)
+
+
+def free_part(region: Region, free_boxes: Sequence[Box] | None) -> Region:
+    """``region`` without the walls: its intersection with the union of ``free_boxes`` (a
+    world's free space; ``None``: the world has no map and ``region`` is returned as it is).
+    A region over several rooms covers the walls between them, where no episode may begin."""
+    if not free_boxes:
+        return region
+    return region & functools.reduce(operator.or_, free_boxes)
 
 
 class StartSamplerSlot:

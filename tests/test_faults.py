@@ -22,7 +22,7 @@ from autospec.run import RunMismatchError, run_scenario
 from autospec.scenario import parse_scenario
 
 TINY = (Path(__file__).parent / "data" / "tiny.toml").read_text()
-LEARNS = TINY.replace("edge_budget = 4096", "edge_budget = 8192")
+LEARNS = TINY.replace("edge_budget = 4096", "edge_budget = 40960")
 """the tiny scenario with a budget its edge learns something in (success > 0)"""
 
 
@@ -64,11 +64,11 @@ def test_a_resume_with_a_changed_budget_is_refused_naming_the_key(
         run_copy: Path, capsys: pytest.CaptureFixture[str]) -> None:
     before = snapshot(run_copy / "run")
     toml = run_copy / "scenario.toml"
-    toml.write_text(LEARNS.replace("edge_budget = 8192", "edge_budget = 16384"))
+    toml.write_text(LEARNS.replace("edge_budget = 40960", "edge_budget = 16384"))
     code = main(["run", str(toml), "--out", str(run_copy / "run"), "--resume", "--no-refine",
                  "--logger", "csv"])
     assert code == 2
-    assert "search.edge_budget: 8192 -> 16384" in capsys.readouterr().err
+    assert "search.edge_budget: 40960 -> 16384" in capsys.readouterr().err
     assert snapshot(run_copy / "run") == before  # not even the tracker's files
 
 

@@ -188,10 +188,11 @@ class TaggedLearner(FollowLearner):
 
 def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
     """start -> B succeeds from half its starts; ReachRefine's tightened B' is learned and
-    accepted, but the refined pass relearns B' -> C badly and finds no path. DiRL's path
-    start -> B -> C (about 0.5) is still the answer, judged end to end."""
+    accepted, but the refined pass relearns B' -> C badly and, its one refinement spent, finds
+    no path. DiRL's path start -> B -> C (about 0.5) is still the answer, judged end to end."""
     sc = parse_scenario(TINY.replace("FORMULA", "achieve B; achieve C")
-                        .replace("refine = false", "refine = true\nwarm_start = true")
+                        .replace("refine = false",
+                                 "refine = true\nwarm_start = true\nmax_refinements = 1")
                         + '\n[reward]\nshaping = "geodesic"\n', "t.toml")
     learner = TaggedLearner(sc.graph.vertex("B").region, fails_after=2)
     res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
@@ -202,6 +203,64 @@ def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
     assert judged[("start", "B", "C")]["refined"] is False
     assert res["path"] == ["start", "B", "C"]
     assert 0.3 <= res["success_probability"] <= 0.7
+
+
+class PartLearner(FollowLearner):
+    """A scripted learner whose policy towards ``target`` moves only from states with
+    ``x > 11.5`` (part of the source region); towards every other target it follows the way."""
+
+    def __init__(self, target) -> None:
+        self.target, self.trained = target, 0
+
+    def build_policy(self, obs_dim: int, action_dim: int, part: bool = False):
+        import math
+
+        import torch
+        from tensordict.nn import TensorDictModule
+
+        class Scripted(torch.nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.register_buffer("part", torch.tensor([float(part)]))
+
+            def forward(self, obs: torch.Tensor) -> torch.Tensor:
+                go = torch.ones_like(obs[..., -2])
+                if bool(self.part):
+                    go = (obs[..., 0] > 11.5).float()
+                return torch.stack((2 * go - 1, obs[..., -2] / math.pi), -1)
+        return TensorDictModule(Scripted(), in_keys=["observation"], out_keys=["action"])
+
+    def train(self, make_env, budget, generator, init=None):
+        from autospec.trainers import TrainResult
+        from autospec.trainers.protocol import env_dims
+        self.trained += 1
+        env = make_env(1)
+        dims, target = env_dims(env), env.transform[0].target
+        env.close()
+        return TrainResult(self.build_policy(*dims, part=target == self.target), [], 0)
+
+
+def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_region(tmp_path):
+    """start -> M arrives at M's near side (x about 9.5), where M -> C never succeeds, so
+    PastRefine (the only operator here: the scripted policy would follow any tightened target)
+    declines on the arrivals' rollouts. Learned again from all of M, M -> C succeeds from the
+    far part (x > 11.5): PastRefine splits M there, and the refined path succeeds end to end."""
+    text = (TINY.replace("FORMULA", "achieve M; achieve C")
+            .replace("refine = false", 'refine = true\noperators = ["past"]')
+            .replace("C = { centre = [1, 1] }",
+                     "C = { centre = [1, 1] }\nM = { box = [[9.5, 0.5], [15, 7.5]] }")
+            + '\n[reward]\nshaping = "geodesic"\n')
+    sc = parse_scenario(text, "t.toml")
+    learner = PartLearner(sc.graph.vertex("C").region)
+    res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
+    status = {(e["source"], e["target"], e["status"]) for e in res["edges"]}
+    assert ("M", "C", "bad") in status and ("M", "C", "evidence") in status
+    evidence = [e for e in res["edges"] if e["status"] == "evidence"][0]
+    assert 0.2 < evidence["success_probability"] < 0.8
+    past = [r for r in res["refinements"] if r["operator"] == "past" and not r["declined"]]
+    assert past and past[0]["accepted"]
+    assert past[0]["evidence"]["rollouts_from"] == "uniform over M"
+    assert res["success_probability"] >= 0.9 and res["soundness"]["ok"]
 
 
 def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):
