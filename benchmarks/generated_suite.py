@@ -81,19 +81,19 @@ def _pm(xs: list[float], fmt: str = ".3f") -> str:
 def collect(seeds: list[int], variants: list[str],
             runs: Path | Sequence[Path]) -> list[dict[str, Any]]:
     """One row per task seed: the task's annotations and each variant's result (from the
-    first of the sweep folders ``runs`` that holds the task)."""
+    first of the sweep folders ``runs`` that holds it)."""
     folders = [runs] if isinstance(runs, Path) else list(runs)
     rows = []
     for s in seeds:
         task = generate_task(s)
-        runs = next((f for f in folders if (f / task.name).is_dir()), folders[0])
         row: dict[str, Any] = {"seed": s, "shape": task.shape, "variant": task.variant,
                                "oracle_bound": task.oracle.bound,
                                "only_refinement": task.oracle.only_refinement,
                                "edges": len(task.graph.edges)}
         for v in variants:
-            path = runs / task.name / f"{v}-seed0" / "result.json"
-            if not path.exists():
+            path = next((p for f in folders if (p := f / task.name / f"{v}-seed0" /
+                                                 "result.json").exists()), None)
+            if path is None:
                 continue
             res = read_json(path)
             row[f"{v}_success"] = float(res["success_probability"])
