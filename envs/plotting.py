@@ -28,16 +28,16 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 
 from autospec.specs import (
     Ball,
-    Box,
     Complement,
     Everything,
     Intersection,
     Named,
     Nothing,
-    Polytope,
     Region,
+    SpecError,
     Union,
 )
+from autospec.specs.regions import as_polytope
 
 from .layouts import RoomsLayout
 
@@ -145,30 +145,12 @@ def polygon_vertices(A: np.ndarray, b: np.ndarray, lo: Sequence[float],
 
 def _halfspaces(region: Region) -> tuple[np.ndarray, np.ndarray] | None:
     """``(A, b)`` over ``(x, y)`` if ``region`` is an intersection of boxes/polytopes, else None."""
-    if isinstance(region, Named):
-        return _halfspaces(region.region)
-    if isinstance(region, Box):
-        rows, rhs = [], []
-        for j, d in enumerate(region.dims):
-            if d > 1:
-                return None
-            e = np.zeros(2)
-            e[d] = 1.0
-            rows += [e, -e]
-            rhs += [region.hi[j], -region.lo[j]]
-        return np.array(rows), np.array(rhs)
-    if isinstance(region, Polytope):
-        if any(d > 1 for d in region.dims):
-            return None
-        A = np.zeros((len(region.b), 2))
-        A[:, list(region.dims)] = region.A_np
-        return A, region.b_np
-    if isinstance(region, Intersection):
-        parts = [_halfspaces(p) for p in region.parts]
-        if any(p is None for p in parts):
-            return None
-        return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
-    return None
+    poly = as_polytope(region)
+    if poly is None or any(d > 1 for d in poly.dims):
+        return None
+    A = np.zeros((len(poly.b), 2))
+    A[:, list(poly.dims)] = poly.A_np
+    return A, poly.b_np
 
 
 def _complement_parts(region: Region) -> list[Region] | None:
@@ -384,8 +366,10 @@ def draw_arm_world(ax: Axes | None = None, *, regions: Mapping | None = None,
             if len(lo) != 3 or not (np.isfinite(lo).all() and np.isfinite(hi).all()):
                 continue
             col = palette.get(name, "black" if style == "--" else "tab:purple")
-            ax.add_collection3d(Line3DCollection(_box_edges(lo, hi), colors=col,
-                                                 linestyles=style, linewidths=1.2))
+            edges = _polytope_edges(region)
+            ax.add_collection3d(Line3DCollection(_box_edges(lo, hi) if edges is None
+                                                 else edges, colors=col, linestyles=style,
+                                                 linewidths=1.2))
             ax.text(*hi, name, color=col, fontsize=8)
     if trajectories is not None:
         S = np.asarray(trajectories, dtype=float)
@@ -399,6 +383,31 @@ def draw_arm_world(ax: Axes | None = None, *, regions: Mapping | None = None,
     if title:
         ax.set_title(title)
     return fig
+
+
+def _polytope_edges(region: Region) -> list[np.ndarray] | None:
+    """The edges ``[[p, q], ...]`` of a 3-D region that is a polytope but not a box (a split
+    or a hull: its real shape, not its bounding box); None for a box or any other region."""
+    from scipy.spatial import ConvexHull
+
+    poly = as_polytope(region)
+    if poly is None or tuple(poly.dims) != (0, 1, 2) or all(
+            np.count_nonzero(a) == 1 for a in poly.A_np):
+        return None
+    try:
+        vertices = poly.vertices()
+        hull = ConvexHull(vertices)
+    except (SpecError, ValueError, RuntimeError):   # no interior, unbounded, flat (Qhull)
+        return None
+    normals = np.round(hull.equations, 6)
+    edges = set()
+    for i, simplex in enumerate(hull.simplices):    # triangle sides between two facets
+        for a, b in ((0, 1), (1, 2), (0, 2)):
+            p, q = sorted((int(simplex[a]), int(simplex[b])))
+            others = [j for j, s in enumerate(hull.simplices) if j != i and p in s and q in s]
+            if not others or any(not np.allclose(normals[i], normals[j]) for j in others):
+                edges.add((p, q))
+    return [vertices[[p, q]] for p, q in sorted(edges)]
 
 
 def plot_task_oracle(task: "GeneratedTask", ax: Axes | None = None, *,

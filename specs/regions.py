@@ -40,7 +40,7 @@ from .errors import SpecError
 __all__ = [
     "Region", "Box", "Ball", "Polytope", "Halfspace", "Intersection", "Union", "Complement",
     "Named", "Everything", "Nothing", "EVERYTHING", "NOTHING", "region_from_dict",
-    "as_dims", "NAME_PATTERN",
+    "as_dims", "as_polytope", "NAME_PATTERN",
 ]
 
 NAME_PATTERN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -665,3 +665,30 @@ def region_from_dict(d: Any, path: str = "region") -> Region:
         raise SpecError(f"{path}: {e}") from None
     raise SpecError(f"{path}: unknown region kind {kind!r} (expected one of box, ball, "
                     f"polytope, and, or, not, named, everything, nothing)")
+
+
+def as_polytope(region: Region) -> Polytope | None:
+    """``region`` as one :class:`Polytope` ``A x[dims] <= b`` when it is a box, a polytope or
+    an intersection of these (names are transparent), else None — e.g. a PastRefine split of
+    a box, to draw or to take vertices of."""
+    parts: list[Region] = [region]
+    rows: list[tuple[dict[int, float], float]] = []
+    while parts:
+        r = parts.pop()
+        while isinstance(r, Named):
+            r = r.region
+        if isinstance(r, Intersection):
+            parts.extend(r.parts)
+        elif isinstance(r, Box):
+            for j, d in enumerate(r.dims):
+                rows += [({d: 1.0}, float(r.hi[j])), ({d: -1.0}, -float(r.lo[j]))]
+        elif isinstance(r, Polytope):
+            rows += [(dict(zip(r.dims, map(float, a))), float(beta))
+                     for a, beta in zip(r.A, r.b)]
+        elif not isinstance(r, Everything):
+            return None
+    if not rows:
+        return None
+    dims = sorted({d for coef, _ in rows for d in coef})
+    A = tuple(tuple(coef.get(d, 0.0) for d in dims) for coef, _ in rows)
+    return Polytope(A, tuple(beta for _, beta in rows), tuple(dims))

@@ -70,3 +70,20 @@ def test_functions_draw_on_a_given_axes_and_return_its_figure(tmp_path):
     assert (tmp_path / "two.png").stat().st_size > 10_000
     with pytest.raises(ValueError, match="states"):
         draw_trajectories(torch.zeros(4), ax2)
+
+
+def test_a_split_region_in_3d_is_drawn_as_its_polytope_not_its_bounding_box():
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    from autospec.envs.plotting import draw_arm_world
+    from autospec.specs import Box, Halfspace
+
+    cube = Box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+    split = cube & Halfspace([1.0, 1.0, 0.0], 1.0)    # a triangular prism: 6 corners, 9 edges
+    fig = draw_arm_world(regions={"RED": cube}, refined={"RED'": split})
+    solid, dashed = [c for c in fig.axes[0].collections if isinstance(c, Line3DCollection)]
+    assert len(solid._segments3d) == 12                    # the box: its 12 edges
+    segments = np.asarray(dashed._segments3d)
+    assert segments.shape == (9, 2, 3)
+    corners = {tuple(np.round(p, 6)) for p in segments.reshape(-1, 3)}
+    assert corners == {(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (0, 1, 1)}

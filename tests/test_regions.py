@@ -124,3 +124,16 @@ def test_union_and_intersection_structure_round_trip():
     a, b, c = Box([0], [1]), Box([2], [3]), Box([4], [5])
     assert isinstance(a & b & c, Intersection) and len((a & b & c).parts) == 3
     assert isinstance(a | b | c, Union) and len((a | b | c).parts) == 3
+
+
+def test_an_intersection_of_boxes_and_halfspaces_is_one_polytope_and_others_are_not():
+    from autospec.specs import Ball, Halfspace
+    from autospec.specs.regions import as_polytope
+
+    split = Box([0.0, 0.0], [2.0, 1.0]).named("MID") & Halfspace([1.0], 1.5, dims=[0])
+    poly = as_polytope(split)
+    assert poly.dims == (0, 1) and len(poly.b) == 5
+    x = torch.rand(4000, 2, generator=torch.Generator().manual_seed(0)) * 3 - 0.5
+    assert torch.equal(poly.contains(x), split.contains(x))
+    assert as_polytope(Box([0.0, 0.0], [1.0, 1.0]) & Ball([0.0, 0.0], 1.0)) is None
+    assert as_polytope(EVERYTHING) is None

@@ -38,7 +38,7 @@ import torch
 
 from autospec.specs.errors import SpecError
 from autospec.specs.regions import (Ball, Box, Complement, Everything, Intersection, Named,
-                                    Nothing, Polytope, Region, Union)
+                                    Nothing, Polytope, Region, Union, as_polytope)
 
 from .records import EXACT_METHODS, ContainmentVerdict
 from .sampling import sample_containment
@@ -104,27 +104,16 @@ def _structural(inner: Region, outer: Region, depth: int = 0) -> str | None:
 def _linear_rows(r: Region) -> Rows | None:
     """``[(a, beta, dims)]`` with ``r = {a·x[dims] < beta for all rows}``, or None if ``r`` is
     not an intersection of boxes/polytopes."""
-    r = _strip(r)
-    if isinstance(r, Everything):
+    if all(isinstance(p, Everything) for p in _parts(r, Intersection)):
         return []
-    if isinstance(r, Box):
-        rows = []
-        for j, d in enumerate(r.dims):
-            rows.append((np.array([1.0]), r.hi[j], (d,)))
-            rows.append((np.array([-1.0]), -r.lo[j], (d,)))
-        return rows
-    if isinstance(r, Polytope):
-        return [(np.asarray(a, dtype=np.float64), float(beta), r.dims)
-                for a, beta in zip(r.A, r.b, strict=True)]
-    if isinstance(r, Intersection):
-        out: Rows = []
-        for p in r.parts:
-            rows = _linear_rows(p)
-            if rows is None:
-                return None
-            out.extend(rows)
-        return out
-    return None
+    poly = as_polytope(r)
+    if poly is None:
+        return None
+    rows: Rows = []
+    for a, beta in zip(poly.A_np, poly.b_np, strict=True):
+        nz = np.flatnonzero(a)                  # each row over the dims it constrains
+        rows.append((a[nz], float(beta), tuple(poly.dims[i] for i in nz)))
+    return rows
 
 
 def _dense(rows: Rows, pos: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
