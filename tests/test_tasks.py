@@ -140,3 +140,24 @@ def test_show_draws_a_generated_task_with_the_oracle(tmp_path, capsys):
     assert "best path start -> GOAL" in out and "start->GOAL:" in out
     assert (tmp_path / "oracle.png").stat().st_size > 0
     assert (tmp_path / "layout.png").exists()
+
+
+@pytest.mark.parametrize("run_seed", [0, 1, 2])
+def test_a_one_room_edge_is_learned_with_the_shipped_defaults_in_a_small_budget(run_seed):
+    """generated:0's start -> A goes through one door (about 9 units); the shipped learner
+    learns it from the oracle's start distribution on every run seed in 60k frames."""
+    from autospec.edges import EdgeTask, learn_task
+    from autospec.one_edge import start_sampler
+
+    task = generate_task(0)
+    oracle = task.oracle.edges["start->A"]
+    assert oracle.rate >= 0.95 and oracle.geodesic_median <= 12
+    scenario = load_scenario("generated:0", seed=run_seed)
+    world, learner, graph = scenario.world(), scenario.make_learner(), scenario.graph
+    edge = graph.edge("start", "A")
+    sampler = start_sampler(None, scenario, graph, edge, world.initial, world.state_dim,
+                            world.free_boxes)
+    edge_task = EdgeTask(sampler, graph.target_region(edge), edge.safety, world.edge_horizon,
+                         world.edge_reward)
+    out = learn_task(world, learner, edge_task, edge_task.key(learner, run_seed), 60_000, 200)
+    assert out.p >= 0.9 and out.train_steps <= 2 * 60_000 + 10_000
