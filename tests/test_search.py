@@ -143,18 +143,22 @@ def test_a_refined_edge_task_keeps_the_outcome_its_own_warm_start_earned():
 
 class TaggedLearner(FollowLearner):
     """A scripted learner that writes the number of its training call into the policy (a
-    buffer) and decides the policy from the task: towards region ``half`` it follows only
-    from start states with ``y < 4`` (half of them); a policy warm-started from training call
-    ``fails_after`` stands still (a later pass that relearns an edge badly); else it follows."""
+    buffer) and decides the policy from the task: towards region ``half`` it moves only from
+    states in ``part`` (``(axis, lo, hi)``: ``lo < x[axis] < hi``; default ``y < 4``, half of
+    the start states); a policy warm-started from training call ``fails_after`` stands still
+    (a later pass that relearns an edge badly); else it follows."""
 
-    def __init__(self, half, fails_after: int) -> None:
-        self.half, self.fails_after, self.trained = half, fails_after, 0
+    def __init__(self, half, fails_after: int = -1,
+                 part: tuple[int, float, float] = (1, -float("inf"), 4.0)) -> None:
+        self.half, self.fails_after, self.part, self.trained = half, fails_after, part, 0
 
     def build_policy(self, obs_dim: int, action_dim: int, mode: str = "follow", tag: int = 0):
         import math
 
         import torch
         from tensordict.nn import TensorDictModule
+
+        axis, lo, hi = self.part
 
         class Scripted(torch.nn.Module):
             def __init__(self) -> None:
@@ -166,7 +170,7 @@ class TaggedLearner(FollowLearner):
             def forward(self, obs: torch.Tensor) -> torch.Tensor:
                 go = torch.ones_like(obs[..., -2])
                 if int(self.mode) == 1:
-                    go = (obs[..., 1] < 4.0).float()
+                    go = ((obs[..., axis] > lo) & (obs[..., axis] < hi)).float()
                 elif int(self.mode) == 2:
                     go = torch.zeros_like(go)
                 return torch.stack((2 * go - 1, obs[..., -2] / math.pi), -1)
@@ -205,41 +209,6 @@ def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
     assert 0.3 <= res["success_probability"] <= 0.7
 
 
-class PartLearner(FollowLearner):
-    """A scripted learner whose policy towards ``target`` moves only from states with
-    ``x > 11.5`` (part of the source region); towards every other target it follows the way."""
-
-    def __init__(self, target) -> None:
-        self.target, self.trained = target, 0
-
-    def build_policy(self, obs_dim: int, action_dim: int, part: bool = False):
-        import math
-
-        import torch
-        from tensordict.nn import TensorDictModule
-
-        class Scripted(torch.nn.Module):
-            def __init__(self) -> None:
-                super().__init__()
-                self.register_buffer("part", torch.tensor([float(part)]))
-
-            def forward(self, obs: torch.Tensor) -> torch.Tensor:
-                go = torch.ones_like(obs[..., -2])
-                if bool(self.part):
-                    go = (obs[..., 0] > 11.5).float()
-                return torch.stack((2 * go - 1, obs[..., -2] / math.pi), -1)
-        return TensorDictModule(Scripted(), in_keys=["observation"], out_keys=["action"])
-
-    def train(self, make_env, budget, generator, init=None):
-        from autospec.trainers import TrainResult
-        from autospec.trainers.protocol import env_dims
-        self.trained += 1
-        env = make_env(1)
-        dims, target = env_dims(env), env.transform[0].target
-        env.close()
-        return TrainResult(self.build_policy(*dims, part=target == self.target), [], 0)
-
-
 def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_region(tmp_path):
     """start -> M arrives at M's near side (x about 9.5), where M -> C never succeeds, so
     PastRefine (the only operator here: the scripted policy would follow any tightened target)
@@ -251,7 +220,7 @@ def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_r
                      "C = { centre = [1, 1] }\nM = { box = [[9.5, 0.5], [15, 7.5]] }")
             + '\n[reward]\nshaping = "geodesic"\n')
     sc = parse_scenario(text, "t.toml")
-    learner = PartLearner(sc.graph.vertex("C").region)
+    learner = TaggedLearner(sc.graph.vertex("C").region, part=(0, 11.5, float("inf")))
     res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
     status = {(e["source"], e["target"], e["status"]) for e in res["edges"]}
     assert ("M", "C", "bad") in status and ("M", "C", "evidence") in status
