@@ -223,13 +223,14 @@ class Search:
         learn from, and the arrivals of a second, independent evaluation to be judged on."""
         if out.key in self._hand_offs:
             return self._hand_offs[out.key]
-        arrivals = StateSetSampler(out.evaluation.arrival_states)
+        arrivals = StateSetSampler(out.evaluation.arrival_states,
+                                   out.evaluation.arrival_sim_states)
         make_env = self._task(graph, edge, start, None).env_factory(self.world, evaluation=True)
         again = evaluate(out.actor, make_env, out.evaluation.n,
                          generator=edge_generator(out.key, "hand-off"))
         self.cache.env_steps += again.env_steps
         handed = arrivals if again.successes == 0 else \
-            HandOff(arrivals, StateSetSampler(again.arrival_states))
+            HandOff(arrivals, StateSetSampler(again.arrival_states, again.arrival_sim_states))
         self._hand_offs[out.key] = handed
         return handed
 

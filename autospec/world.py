@@ -62,6 +62,10 @@ def sampler_fingerprint(sampler: StartSampler) -> str:
         h.update(b"states")
         h.update(str(tuple(states.shape)).encode())
         h.update(states.numpy().tobytes())
+        if sampler.sim_states is not None:
+            h.update(b"sim")
+            h.update(sampler.sim_states.detach().to(torch.float32).contiguous().cpu()
+                     .numpy().tobytes())
     elif isinstance(sampler, RegionSampler):
         h.update(b"region")
         h.update(json.dumps(sampler.region.to_dict(), sort_keys=True).encode())

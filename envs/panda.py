@@ -71,7 +71,7 @@ from autospec.specs.spec import Spec
 
 from .base_specs import set_base_specs
 from .point3d import (NEUTRAL_EE, PANDA_STEP_SIZE, PANDA_WORKSPACE, Point3DEnv, Point3DParams,
-                      _check_xyz_box, _reset_mask, draw_starts)
+                      _check_xyz_box, _reset_mask, draw_starts_and_sims)
 from .samplers import FixedSampler, RegionSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
@@ -183,6 +183,10 @@ def _segment_touches_box(p: tuple[float, ...], q: tuple[float, ...], lo: tuple[f
     return leave >= 0.0 and enter <= 1.0
 
 
+SIM_STATE_DIM = 18
+"""``"sim_state"``: the 9 controlled joints' positions, then their velocities"""
+
+
 class _PandaCopy:
     """One PandaReach simulator: stepping with the wall, IK placement, read-outs."""
 
@@ -254,6 +258,18 @@ class _PandaCopy:
                 return True
             prev = cur
         return False
+
+    def sim_state(self) -> list[float]:
+        """The arm's joint positions then velocities (9 + 9): with :meth:`restore`, all that
+        moves in the Reach scene."""
+        states = self.client.getJointStates(self.body, self.joints)
+        return [s[0] for s in states] + [s[1] for s in states]
+
+    def restore(self, sim: np.ndarray) -> None:
+        """Put the arm exactly in a :meth:`sim_state` (positions and velocities)."""
+        k = len(self.joints)
+        for j, q, v in zip(self.joints, sim[:k], sim[k:]):
+            self.client.resetJointState(self.body, j, float(q), float(v))
 
     def _set_joints(self, joints: list[int], angles: list[float]) -> None:
         for j, q in zip(joints, angles):
@@ -344,13 +360,17 @@ class PandaEnv(StartSamplerSlot, EnvBase):
         set_base_specs(self, Unbounded(shape=(n, 3), dtype=torch.float32),
                        Unbounded(shape=(n, self.observation_dim), dtype=torch.float32),
                        action_dim=3)
+        self.observation_spec["sim_state"] = Unbounded(shape=(n, SIM_STATE_DIM),
+                                                       dtype=torch.float32, device=self.device)
 
     def _read(self) -> dict[str, torch.Tensor]:
         pv = torch.tensor([c.ee_position_velocity() for c in self._copies], dtype=torch.float32)
         pos = pv[:, 0].contiguous()
         obs = pv.flatten(1) if self.params.observe_velocity else pos.clone()
         n, device = self.num_envs, self.device
+        sim = torch.tensor([c.sim_state() for c in self._copies], dtype=torch.float32)
         return {"state": pos.to(device), "observation": obs.to(device),
+                "sim_state": sim.to(device),
                 "done": torch.zeros(n, 1, dtype=torch.bool, device=device),
                 "terminated": torch.zeros(n, 1, dtype=torch.bool, device=device)}
 
@@ -368,10 +388,15 @@ class PandaEnv(StartSamplerSlot, EnvBase):
         mask = _reset_mask(tensordict, self.num_envs)               # on the CPU, as PyBullet
         rows = mask.nonzero().flatten().tolist()
         if rows:
-            starts = draw_starts(self._sampler, len(rows), self.generator, 3, "PandaEnv")
+            starts, sims = draw_starts_and_sims(self._sampler, len(rows), self.generator, 3,
+                                                "PandaEnv")
             self._check_starts(starts)
             errors = self.last_placement_error.clone()
-            for row, start in zip(rows, starts.to("cpu", torch.float64).numpy()):
+            for i, (row, start) in enumerate(zip(rows, starts.to("cpu", torch.float64).numpy())):
+                if sims is not None and bool(torch.isfinite(sims[i]).all()):
+                    self._copies[row].restore(sims[i].to("cpu", torch.float64).numpy())
+                    errors[row] = 0.0                   # exactly where an episode ended
+                    continue
                 err = self._copies[row].place(start)
                 if err > self.params.ik_tolerance:
                     raise SpecError(

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -41,7 +42,7 @@ from .samplers import FixedSampler, StartSampler, StartSamplerSlot
 
 __all__ = [
     "NEUTRAL_EE", "PANDA_WORKSPACE", "PANDA_STEP_SIZE", "Point3DParams", "point3d_step",
-    "segment_hits_box", "draw_starts", "Point3DEnv",
+    "segment_hits_box", "draw_starts", "draw_starts_and_sims", "Point3DEnv",
 ]
 
 #: panda-gym's neutral end-effector position of ``PandaReach-v3`` (metres, world frame;
@@ -159,7 +160,23 @@ def draw_starts(sampler: StartSampler, k: int, generator: torch.Generator, state
                 env_name: str) -> torch.Tensor:
     """Call ``sampler(k, generator)`` and check what comes back (``[k, state_dim]``, finite);
     float32 on the generator's device."""
-    starts = sampler(k, generator)
+    return _checked_starts(sampler(k, generator), sampler, k, generator, state_dim, env_name)
+
+
+def draw_starts_and_sims(sampler: StartSampler, k: int, generator: torch.Generator,
+                         state_dim: int, env_name: str
+                         ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`draw_starts`, with the simulator states of the draws where the sampler knows
+    them (its ``draw(k, generator) -> (states, sim_states | None)``; rows of ``nan``: none)."""
+    draw = getattr(sampler, "draw", None)
+    if draw is None:
+        return draw_starts(sampler, k, generator, state_dim, env_name), None
+    starts, sims = draw(k, generator)
+    return _checked_starts(starts, sampler, k, generator, state_dim, env_name), sims
+
+
+def _checked_starts(starts: Any, sampler: StartSampler, k: int, generator: torch.Generator,
+                    state_dim: int, env_name: str) -> torch.Tensor:
     if not isinstance(starts, torch.Tensor):
         raise SpecError(f"{env_name}: the start sampler {sampler!r} returned "
                         f"{type(starts).__name__}, expected a Tensor[{k}, {state_dim}]")

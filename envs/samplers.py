@@ -51,19 +51,35 @@ class RegionSampler:
 
 @dataclass(frozen=True, eq=False)
 class StateSetSampler:
-    """Uniform with replacement over a finite set of states (e.g. arrival states of an edge)."""
+    """Uniform with replacement over a finite set of states (e.g. arrival states of an edge).
+
+    ``sim_states`` (optional, ``[n, S]``, row for row with ``states``): the simulator's full
+    state at each of them (an env's ``"sim_state"``, e.g. the arm's joint positions and
+    velocities), which envs that can restore it read through :meth:`draw`."""
 
     states: torch.Tensor
+    sim_states: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.states.ndim != 2 or self.states.shape[0] == 0:
             raise SpecError(f"StateSetSampler needs a non-empty [n, d] tensor of states, got "
                             f"shape {tuple(self.states.shape)}")
+        if self.sim_states is not None and (self.sim_states.ndim != 2 or
+                                            self.sim_states.shape[0] != self.states.shape[0]):
+            raise SpecError(f"StateSetSampler: sim_states must be [{self.states.shape[0]}, S], "
+                            f"one row per state, got shape {tuple(self.sim_states.shape)}")
 
-    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+    def draw(self, n: int, generator: torch.Generator
+             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``n`` states and, when known, their simulator states (the same rows)."""
         idx = torch.randint(self.states.shape[0], (n,), generator=generator,
                             device=generator.device)
-        return self.states.to(idx.device)[idx].to(torch.float32)
+        states = self.states.to(idx.device)[idx].to(torch.float32)
+        sims = None if self.sim_states is None else self.sim_states.to(idx.device)[idx]
+        return states, sims
+
+    def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.draw(n, generator)[0]
 
 
 @dataclass(frozen=True, eq=False)

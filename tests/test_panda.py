@@ -180,3 +180,36 @@ def test_too_many_simulators_is_a_clear_error_before_any_is_built() -> None:
 
     with pytest.raises(ValueError, match="PyBullet simulator"):
         PandaEnv(MAX_PANDA_ENVS + 1)
+
+
+def test_an_episode_begins_exactly_where_another_ended_joints_and_velocities_too(
+        env: PandaEnv) -> None:
+    """Arrival states handed on with their ``"sim_state"`` (the search's hand-off) put the arm
+    in the very joint positions and velocities it had, not an IK pose at rest."""
+    from autospec.envs.samplers import StateSetSampler
+    from autospec.trainers.starts import ExploringStarts
+
+    td = env.reset()
+    for _ in range(4):                                  # moving: the velocities are not zero
+        td = env.step(td.set("action", torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])))
+        td = td["next"]
+    state, sim, obs = td["state"].clone(), td["sim_state"].clone(), td["observation"].clone()
+    assert sim.shape == (2, 18) and float(sim[:, 9:].abs().max()) > 1e-3
+    env.set_start_sampler(StateSetSampler(state, sim))
+    for _ in range(3):                                  # whichever row each copy draws
+        again = env.reset()
+        rows = [int((state - s).abs().sum(-1).argmin()) for s in again["state"]]
+        assert torch.allclose(again["sim_state"], sim[rows], atol=1e-6)
+        assert torch.allclose(again["observation"], obs[rows], atol=1e-5)   # velocity kept
+    # without simulator states, the same positions are placed by IK, at rest
+    env.set_start_sampler(StateSetSampler(state))
+    placed = env.reset()
+    assert torch.allclose(placed["state"], state[[int((state - s).abs().sum(-1).argmin())
+                                                  for s in placed["state"]]], atol=1e-4)
+    assert float(placed["observation"][:, 3:].abs().max()) < 1e-6
+    # exploring starts keep the simulator states of the rows they leave to the base sampler
+    starts = ExploringStarts(StateSetSampler(state, sim), 0.5,
+                             near=StateSetSampler(state[:1] + 0.01), near_share=1.0)
+    drawn, sims = starts.draw(64, torch.Generator().manual_seed(0))
+    replaced = starts.issued_by_pool(drawn)
+    assert bool(torch.isnan(sims[replaced]).all()) and bool(torch.isfinite(sims[~replaced]).all())

@@ -93,6 +93,9 @@ class EvalResult:
     """``[k, D]`` end states of the ``k`` successful episodes (the next edge's start states)"""
     end_states: torch.Tensor
     """``[n, D]`` end state of every episode"""
+    arrival_sim_states: torch.Tensor | None = None
+    """``[k, S]`` the simulator states at the arrivals, for envs with a ``"sim_state"`` (the
+    arm: joint positions and velocities), so that the next edge begins exactly there"""
 
     def summary(self) -> dict[str, float | int | list[float]]:
         """JSON-ready numbers (no tensors)."""
@@ -138,6 +141,9 @@ def episode_view(rollout: TensorDictBase) -> TensorDict:
     out["violated"] = violated[:, None].expand(n, T).clone()
     out["start_state"] = start[:, None].expand(n, T, D).clone()
     out["arrival_state"] = arrival[:, None].expand(n, T, D).clone()
+    if ("next", "sim_state") in rollout.keys(include_nested=True):
+        sim = rollout["next", "sim_state"][torch.arange(n), last]
+        out["arrival_sim_state"] = sim[:, None].expand(n, T, sim.shape[-1]).clone()
     return out
 
 
@@ -180,7 +186,9 @@ def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
                       valid_steps=int(mask.sum()), episodes=episodes, buffer=buffer,
                       success=success, violated=violated, lengths=mask.sum(dim=1),
                       start_states=episodes["start_state"][:, 0],
-                      arrival_states=end_states[success], end_states=end_states)
+                      arrival_states=end_states[success], end_states=end_states,
+                      arrival_sim_states=(episodes["arrival_sim_state"][:, 0][success]
+                                          if "arrival_sim_state" in episodes.keys() else None))
 
 
 class FixedModePolicy(TensorDictModuleBase):

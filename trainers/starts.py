@@ -93,9 +93,27 @@ class ExploringStarts:
         return self.pool[order[first[cell] + within.clamp(max=count[cell] - 1)]]
 
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        out = self.base(n, generator).clone()
+        return self.draw(n, generator)[0]
+
+    def draw(self, n: int, generator: torch.Generator
+             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``n`` start states and the simulator states of those the base sampler drew, where
+        it knows them (rows replaced by exploring starts get ``nan``: the env places them)."""
+        base_draw = getattr(self.base, "draw", None)
+        out, sims = base_draw(n, generator) if base_draw is not None else \
+            (self.base(n, generator), None)
+        out = out.clone()
         if self.pool is None and self.near is None:
-            return out
+            return out, sims
+        rows = self._explore(out, n, generator)
+        if sims is not None and rows is not None:
+            sims = sims.clone().to(torch.float32)
+            sims[rows] = float("nan")
+        return out, sims
+
+    def _explore(self, out: torch.Tensor, n: int, generator: torch.Generator
+                 ) -> torch.Tensor | None:
+        """Replace rows of ``out`` by exploring starts in place; the rows replaced."""
         u = torch.rand(n, generator=generator)
         pick = u < self.fraction
         near = pick & (u < self.fraction * self.near_share) if self.near is not None else None
@@ -110,7 +128,7 @@ class ExploringStarts:
                 out[rows] = drawn.to(out.dtype)
                 issued = drawn if self._issued is None else torch.cat((self._issued, drawn))
                 self._issued = issued[-self.pool_size:]
-        return out
+        return pick if near is None else pick | near
 
     def observe(self, data: TensorDictBase) -> None:
         """Add the safe, not yet successful next-states of a collected batch to the pool.
