@@ -183,7 +183,8 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     reward by the geodesic distance (the straight line points at walls). gridworld100's long
     maze edges: normalised observations, no restarts and no giving up (a first success can
     take 250k frames), and each edge starts from the policy that led to its source. The
-    PyBullet arm: 8 env copies and 64 evaluation episodes (one simulator, ~90 MB, each).
+    PyBullet arm: 8 env copies, 64 evaluation episodes and 64-episode early-stop checks (one
+    simulator, ~90 MB, each).
     """
     train: dict[str, Any] = {"early_stop_success": 0.95,
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
@@ -195,7 +196,8 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
         train.update(normalize_observations=True, restart_after=0, give_up_after=0)
         search["warm_start"] = True
     if env.kind == "panda":
-        train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256)
+        train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256,
+                     early_stop_check=64)
         search.update(eval_episodes=64, final_episodes=64)
     return WorldDefaults("ppo", train, reward, search)
 

@@ -137,3 +137,16 @@ def test_the_shipped_files_pin_no_learner_settings_and_explain_every_reward_pin(
             header = next(line for line in lines if line.startswith("[reward]"))
             assert "#" in header, f"{path.name}: [reward] without a comment saying why"
         assert not {"eval_episodes", "final_episodes", "warm_start"} & set(raw.get("search", {}))
+
+
+@pytest.mark.parametrize("learner", ["ppo", "sac"])
+def test_the_arm_worlds_batches_fit_the_simulators_one_process_may_hold(learner):
+    """Every batch the defaults build on the arm (training copies, evaluations, the final
+    evaluation and PPO's early-stop check) stays within MAX_PANDA_ENVS simulators."""
+    from autospec.envs.panda import MAX_PANDA_ENVS
+
+    sc = load_scenario("panda_wall", learner=learner)
+    batches = [sc.train.num_envs, sc.search.eval_episodes, sc.search.final_episodes]
+    if learner == "ppo":
+        batches.append(sc.train.early_stop_check)
+    assert max(batches) <= MAX_PANDA_ENVS, batches
