@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
+from torchrl.envs import Compose, EnvBase
 
 from autospec.envs.samplers import StartSampler
 
@@ -72,7 +72,8 @@ class ExploringStarts:
             return None
         near = None
         if near_share > 0:
-            for t in getattr(env, "transform", ()):
+            transform = getattr(env, "transform", None)
+            for t in transform if isinstance(transform, Compose) else [transform]:
                 if hasattr(t, "near_target_sampler"):
                     near = t.near_target_sampler(base_env)
         starts = cls(base_env.start_sampler, fraction, cells=cells, near=near,
