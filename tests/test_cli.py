@@ -167,7 +167,10 @@ def test_ctrl_c_during_run_exits_130_and_resume_finishes_with_files_only_under_o
     work = tmp_path / "cwd"
     work.mkdir()
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "autospec.cli", "run", str(TINY), "--out", str(out)]
+    # a budget of some seconds, so that the run is still training when the signal comes
+    scenario = tmp_path / "tiny.toml"
+    scenario.write_text(TINY.read_text().replace("edge_budget = 4096", "edge_budget = 49152"))
+    cmd = [sys.executable, "-m", "autospec.cli", "run", str(scenario), "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.monotonic() + 120
@@ -178,7 +181,7 @@ def test_ctrl_c_during_run_exits_130_and_resume_finishes_with_files_only_under_o
     assert proc.returncode == 130, err
     assert "state is saved" in err and "--resume" in err and "Traceback" not in err
     monkeypatch.chdir(work)
-    assert main(["run", str(TINY), "--out", str(out), "--resume"]) == 0
+    assert main(["run", str(scenario), "--out", str(out), "--resume"]) == 0
     assert json.loads((out / "result.json").read_text())["scenario"] == "tiny"
     assert _files(work) == set()                        # nothing beside --out
     assert any(p.suffix == ".csv" for p in _files(out / "logs"))
