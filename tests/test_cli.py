@@ -171,8 +171,11 @@ def test_ctrl_c_during_run_exits_130_and_resume_finishes_with_files_only_under_o
     scenario = tmp_path / "tiny.toml"
     scenario.write_text(TINY.read_text().replace("edge_budget = 4096", "edge_budget = 49152"))
     cmd = [sys.executable, "-m", "autospec.cli", "run", str(scenario), "--out", str(out)]
+    # as a foreground run on a terminal: a test worker may ignore SIGINT, and a child that
+    # starts with SIGINT ignored keeps ignoring it (Python installs no handler then)
     proc = subprocess.Popen(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not (out / "run.json").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
