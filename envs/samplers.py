@@ -107,14 +107,17 @@ class NearTargetSampler:
     distance: Callable[[torch.Tensor], torch.Tensor]
     radius: float
 
+    def __post_init__(self) -> None:
+        lo = torch.tensor([b.lo for b in self.free_boxes], dtype=torch.float64)
+        hi = torch.tensor([b.hi for b in self.free_boxes], dtype=torch.float64)
+        object.__setattr__(self, "_boxes", (lo, hi, (hi - lo).prod(-1)))  # once, not per reset
+
     def __call__(self, n: int, generator: torch.Generator) -> torch.Tensor:
         gen = generator
         if generator.device.type != "cpu":
             seed = int(torch.randint(2**62, (), generator=generator, device=generator.device))
             gen = torch.Generator().manual_seed(seed)
-        lo = torch.tensor([b.lo for b in self.free_boxes], dtype=torch.float64)
-        hi = torch.tensor([b.hi for b in self.free_boxes], dtype=torch.float64)
-        area = (hi - lo).prod(-1)
+        lo, hi, area = self._boxes
         chunks, got = [], 0
         for _ in range(64):
             m = max(4 * n, 1024)
