@@ -178,15 +178,16 @@ def horizon_reward_scale(edge_horizon: int) -> float:
 def world_defaults(env: EnvConfig) -> WorldDefaults:
     """The defaults of the world ``env`` describes (docs/scenario.md lists them per kind).
 
-    Every world: edges stop once a confirmed 95% of their episodes succeed, and rewards are
+    Every world: edges stop once a confirmed 98% of their episodes succeed (at 95% a path of
+    one or two edges could end below 0.98 on 500 fresh episodes), and rewards are
     scaled by the edge horizon (:func:`horizon_reward_scale`). Rooms-like worlds shape the
     reward by the geodesic distance (the straight line points at walls). gridworld100's long
     maze edges: normalised observations, no restarts and no giving up (a first success can
     take 250k frames), and each edge starts from the policy that led to its source. The
     PyBullet arm: 8 env copies, 64 evaluation episodes and 64-episode early-stop checks (one
-    simulator, ~90 MB, each).
+    simulator, ~90 MB, each) that stop at 95% (98% of 64 would allow a single failure).
     """
-    train: dict[str, Any] = {"early_stop_success": 0.95,
+    train: dict[str, Any] = {"early_stop_success": 0.98,
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
     reward: dict[str, Any] = {}
     search: dict[str, Any] = {}
@@ -197,7 +198,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
         search["warm_start"] = True
     if env.kind == "panda":
         train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256,
-                     early_stop_check=64)
+                     early_stop_check=64, early_stop_success=0.95)
         search.update(eval_episodes=64, final_episodes=64)
     return WorldDefaults("ppo", train, reward, search)
 

@@ -38,9 +38,6 @@ eval_episodes = 500
 final_episodes = 500
 refine = false
 workers = {search_workers}
-[train]
-preset = "fast"
-early_stop_success = 0.95
 """
 
 LAYOUTS = {"9rooms": ("nine_rooms", 150), "16rooms": ("sixteen_rooms", 180)}
@@ -94,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--variants", default="dirl")
     ap.add_argument("--budget", type=int, default=600_000,
-                    help="frames per edge (edges stop early at 95%% training success)")
+                    help="frames per edge (edges stop early at the world's confirmed success rate)")
     ap.add_argument("--workers", type=int, default=2, help="trials run at once")
     ap.add_argument("--search-workers", type=int, default=1,
                     help="processes each run learns edges in ([search] workers)")

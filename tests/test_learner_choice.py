@@ -95,7 +95,7 @@ def test_a_scenario_whose_learner_is_sac_learns_a_rooms_edge_end_to_end(tmp_path
 
 def test_each_world_gives_its_defaults_and_the_file_overrides_them():
     rooms = parse_scenario(TINY_NO_TRAIN)
-    assert rooms.reward.shaping == "geodesic" and rooms.train.early_stop_success == 0.95
+    assert rooms.reward.shaping == "geodesic" and rooms.train.early_stop_success == 0.98
     assert rooms.train.reward_scale == 1.0 and not rooms.search.warm_start
     assert parse_scenario(TINY_NO_TRAIN + '[reward]\nshaping = "distance"\n'
                           ).reward.shaping == "distance"
