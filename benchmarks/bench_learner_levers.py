@@ -14,9 +14,11 @@ microseconds per call of each variant and the ratio to the first (the old way):
   is written by its sequence, without ``from_any``);
 * ``adam``: ``Adam.step`` for-loop (torch's CPU default) vs ``foreach=True`` vs ``fused=True``;
 * ``step``: a whole gradient step (``ClipPPOLoss`` forward, backward, clip, Adam) at the
-  ``fast`` (512) and ``paper`` (64) minibatch sizes, old parts vs new parts;
-* ``loss``: ``ClipPPOLoss`` forward + backward vs the same arithmetic on plain tensors (what
-  a hand-fused loss could save; measured, not adopted).
+  ``fast`` (512) and ``paper`` (64) minibatch sizes, old parts vs new parts (buffer
+  sampling, ``from_any`` writes, for-loop Adam, ``ClipPPOLoss`` vs index sampling, direct
+  writes, fused Adam, the fused loss);
+* ``loss``: ``ClipPPOLoss`` forward + backward vs :class:`~autospec.trainers.ppo.FusedClipLoss`,
+  the same arithmetic on plain tensors (bit-identical; adopted).
 
 ``torch.set_num_threads(1)`` throughout (the learners' setting).
 """
@@ -42,7 +44,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from autospec.trainers import PPOConfig
-from autospec.trainers.ppo import (MinibatchSampler, _gradient_step, make_actor, make_value)
+from autospec.trainers.ppo import (FusedClipLoss, MinibatchSampler, _gradient_step, make_actor,
+                                   make_value)
 from autospec.trainers.protocol import env_dims, make_collector
 
 from .bench_ppo import rooms_edge
@@ -160,7 +163,7 @@ def run(rounds: int) -> dict[str, dict[str, float]]:
                     if index is None:
                         state["it"] = s.epoch()
                         index = next(state["it"])
-                    return _gradient_step(lf, o, flat[index], 0.5)
+                    return _gradient_step(lf, o, flat[index], 0.5, FusedClipLoss(lf))
                 variants[name] = step
         out[f"step_{size}"] = interleaved(variants, rounds, 10)
     out[f"loss_{cfg.minibatch_size}"] = _loss_lever(flat[:cfg.minibatch_size], obs_dim,
@@ -169,32 +172,22 @@ def run(rounds: int) -> dict[str, dict[str, float]]:
 
 
 def _loss_lever(mb, obs_dim: int, action_dim: int, rounds: int) -> dict[str, float]:
-    """Forward + backward of ``ClipPPOLoss`` against the same arithmetic on plain tensors
-    (an estimate of what a hand-fused loss would save; its TanhNormal log-probability is
-    torch's, not torchrl's safe-tanh one, so it is timed here, not used)."""
+    """Forward + backward of ``ClipPPOLoss`` against
+    :class:`~autospec.trainers.ppo.FusedClipLoss` (the same arithmetic on plain tensors,
+    bit-identical; what the learner uses)."""
     actor, critic = make_actor(obs_dim, action_dim), make_value(obs_dim)
     loss_fn = _loss(actor, critic)
-    net, vnet = actor.module[0].module, critic.module
-    obs, act = mb["observation"], mb["action"]
-    old_lp, adv, target = mb["action_log_prob"], mb["advantage"], mb["value_target"]
+    fused = FusedClipLoss(loss_fn)
 
     def torchrl_loss() -> None:
         loss = loss_fn(mb)
         (loss["loss_objective"] + loss["loss_critic"]).backward()
 
-    def plain_loss() -> None:
-        loc, scale = net(obs)
-        base = torch.distributions.Normal(loc, scale)
-        pre = torch.atanh(act.clamp(-1 + 1e-6, 1 - 1e-6))
-        lp = (base.log_prob(pre) - torch.log1p(-act.square() + 1e-6)).sum(-1)
-        a = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
-        ratio = (lp - old_lp.reshape(lp.shape)).exp()
-        gain = torch.minimum(ratio * a.squeeze(-1), ratio.clamp(0.8, 1.2) * a.squeeze(-1))
-        critic_loss = nn.functional.smooth_l1_loss(vnet(obs), target)
-        (-gain.mean() + 0.5 * critic_loss).backward()
+    def fused_loss() -> None:
+        loss = fused(mb)
+        (loss["loss_objective"] + loss["loss_critic"]).backward()
 
-    return interleaved({"clip_ppo_loss": torchrl_loss, "plain_tensors": plain_loss},
-                       rounds, 10)
+    return interleaved({"clip_ppo_loss": torchrl_loss, "fused": fused_loss}, rounds, 10)
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -476,3 +476,58 @@ def test_a_rising_edge_trains_past_its_budget_while_its_success_rate_rises():
     rate = [p.window_success_rate or 0.0 for p in result.curve]
     for done in range(32, len(rate), 8):             # each step taken followed a rise
         assert rate[done - 1] > max(rate[done - 9], 0.0)
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+@pytest.mark.parametrize("normalize_advantage", [False, True])
+def test_the_fused_loss_computes_clip_ppo_loss_bit_for_bit(normalize: bool,
+                                                         normalize_advantage: bool) -> None:
+    from tensordict import TensorDict
+    from torchrl.objectives import ClipPPOLoss
+
+    from autospec.trainers.ppo import FusedClipLoss, make_value
+
+    torch.manual_seed(0)
+    actor, critic = make_actor(4, 2, normalize=normalize), make_value(4, normalize=normalize)
+    loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_bonus=False, critic_coeff=0.5,
+                          loss_critic_type="smooth_l1", normalize_advantage=normalize_advantage,
+                          functional=False)
+    batch = TensorDict({"observation": torch.randn(256, 4)}, [256])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        actor(batch)
+        for p in actor.parameters():                  # move the ratios off 1: clipping bites
+            p.add_(0.05 * torch.randn_like(p))
+    batch["advantage"], batch["value_target"] = torch.randn(256, 1), torch.randn(256, 1)
+    assert FusedClipLoss.applies_to(loss_fn)
+    params = list(loss_fn.parameters())
+    want, got = loss_fn(batch), FusedClipLoss(loss_fn)(batch)
+    assert 0 < float(want["clip_fraction"]) < 1
+    for key in ("loss_objective", "loss_critic"):
+        assert torch.equal(want[key], got[key]), key
+    want_grads = torch.autograd.grad(want["loss_objective"] + want["loss_critic"], params)
+    got_grads = torch.autograd.grad(got["loss_objective"] + got["loss_critic"], params)
+    assert all(torch.equal(a, b) for a, b in zip(want_grads, got_grads, strict=True))
+
+
+def test_the_fused_loss_stands_aside_for_an_entropy_bonus() -> None:
+    from torchrl.objectives import ClipPPOLoss
+
+    from autospec.trainers.ppo import FusedClipLoss, make_value
+
+    loss_fn = ClipPPOLoss(make_actor(4, 2), make_value(4), entropy_bonus=True, entropy_coeff=0.01,
+                          loss_critic_type="smooth_l1", functional=False)
+    assert not FusedClipLoss.applies_to(loss_fn)
+
+
+def test_training_with_the_fused_loss_gives_the_weights_of_torchrls_loss(monkeypatch) -> None:
+    from autospec.trainers.ppo import FusedClipLoss
+
+    cfg = PPOConfig.preset("fast", **SMALL)
+
+    def weights() -> list[torch.Tensor]:
+        result = PPOLearner(cfg).train(toy_edge_factory(), 6144, torch.Generator().manual_seed(1))
+        return list(result.policy.state_dict().values())
+
+    fused = weights()
+    monkeypatch.setattr(FusedClipLoss, "applies_to", staticmethod(lambda loss_fn: False))
+    assert all(torch.equal(a, b) for a, b in zip(fused, weights(), strict=True))

@@ -40,7 +40,7 @@ from .protocol import (CurvePoint, MakeEnv, OnBatch, SeededLearner, TrainResult,
 
 __all__ = ["PPOLearner", "make_actor", "make_value", "ObservationScaler", "observation_bounds",
            "SuccessTracker", "Clock", "ACTIVATIONS", "MinibatchSampler", "DirectWriteModule",
-           "DirectWriteValue", "make_adam"]
+           "DirectWriteValue", "make_adam", "FusedClipLoss"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -287,6 +287,7 @@ class PPOLearner(SeededLearner):
                               critic_coeff=cfg.critic_coeff, loss_critic_type="smooth_l1",
                               normalize_advantage=cfg.normalize_advantage, functional=False)
         optim = make_adam(loss_fn.parameters(), cfg.lr)
+        fused = FusedClipLoss(loss_fn) if FusedClipLoss.applies_to(loss_fn) else None
         sampler = MinibatchSampler(cfg.frames_per_batch, cfg.minibatch_size)
         n_batches = max(1, math.ceil(budget / cfg.frames_per_batch))
         extension = BudgetExtension(n_batches, cfg.budget_extension)
@@ -344,7 +345,8 @@ class PPOLearner(SeededLearner):
             flat = data.reshape(-1)
             for _ in range(cfg.num_epochs):
                 for index in sampler.epoch():               # one pass without replacement
-                    losses = _gradient_step(loss_fn, optim, flat[index], cfg.max_grad_norm)
+                    losses = _gradient_step(loss_fn, optim, flat[index], cfg.max_grad_norm,
+                                            fused)
                     gradient_steps += 1
             update_s += time.perf_counter() - t_update
             if not extension.go_on(i, tracker.window_rate):
@@ -390,10 +392,56 @@ class BudgetExtension:
         return now > 0.0 and now > before
 
 
+class FusedClipLoss:
+    """``ClipPPOLoss``'s arithmetic without an entropy bonus, on plain tensors.
+
+    The same operations in the same order as torchrl's loss (``functional=False``, no value
+    clipping, no loss mask), so its values and gradients are bit-identical (a test checks),
+    without the tensordict clone, gets, sets and diagnostics of each call: about half the
+    cost of a gradient step at the learners' minibatch sizes (``learner_levers.json``).
+    """
+
+    def __init__(self, loss_fn: ClipPPOLoss) -> None:
+        actor, critic = loss_fn.actor_network, loss_fn.critic_network
+        self.policy_net = actor.module[0].module           # observation -> (loc, scale)
+        self.dist = actor.module[1]                        # the TanhNormal and its bounds
+        self.value_net = critic.module                     # observation -> value
+        self.clip_low, self.clip_high = loss_fn._clip_bounds
+        self.critic_coeff = loss_fn.critic_coeff
+        self.normalize_advantage = loss_fn.normalize_advantage
+        self.loss_critic_type = loss_fn.loss_critic_type
+
+    @staticmethod
+    def applies_to(loss_fn: ClipPPOLoss) -> bool:
+        """Whether this loss computes what ``loss_fn`` does (the learners' configuration)."""
+        return (not loss_fn.entropy_bonus and not loss_fn.clip_value and not loss_fn.functional
+                and loss_fn.loss_critic_type == "smooth_l1" and loss_fn.advantage_norm is None)
+
+    def __call__(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        obs = batch.get("observation")
+        advantage = batch.get("advantage")
+        if self.normalize_advantage and advantage.numel() > 1:
+            eps = torch.finfo(torch.float).resolution      # torchrl's _standardize default
+            advantage = (advantage - advantage.mean()) / advantage.std().clamp_min(eps)
+        loc, scale = self.policy_net(obs)
+        dist = self.dist.distribution_class(loc=loc, scale=scale,
+                                            **self.dist.distribution_kwargs)
+        log_prob = dist.log_prob(batch.get("action"))
+        log_weight = (log_prob - batch.get("action_log_prob")).unsqueeze(-1)
+        gain1 = log_weight.exp() * advantage
+        gain2 = log_weight.clamp(self.clip_low, self.clip_high).exp() * advantage
+        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+        value = self.value_net(obs)
+        critic = nn.functional.smooth_l1_loss(batch.get("value_target"), value,
+                                              reduction="none")
+        return {"loss_objective": (-gain).mean(), "loss_critic": (self.critic_coeff * critic).mean()}
+
+
 def _gradient_step(loss_fn: ClipPPOLoss, optim: torch.optim.Optimizer, batch: TensorDictBase,
-                   max_grad_norm: float) -> dict[str, float]:
-    """One clipped-PPO gradient step on a minibatch; returns the loss terms."""
-    loss = loss_fn(batch)
+                   max_grad_norm: float, fused: FusedClipLoss | None = None) -> dict[str, float]:
+    """One clipped-PPO gradient step on a minibatch (with ``fused`` where given); returns the
+    loss terms."""
+    loss = fused(batch) if fused is not None else loss_fn(batch)
     total = loss["loss_objective"] + loss["loss_critic"]
     if "loss_entropy" in loss.keys():
         total = total + loss["loss_entropy"]
