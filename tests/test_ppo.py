@@ -531,3 +531,25 @@ def test_training_with_the_fused_loss_gives_the_weights_of_torchrls_loss(monkeyp
     fused = weights()
     monkeypatch.setattr(FusedClipLoss, "applies_to", staticmethod(lambda loss_fn: False))
     assert all(torch.equal(a, b) for a, b in zip(fused, weights(), strict=True))
+
+
+def test_a_stacked_ensemble_member_steps_as_it_would_alone() -> None:
+    """benchmarks/bench_ensemble's vmapped step: a member's update does not depend on the
+    others in the stack (what batched edge learning would need)."""
+    from benchmarks.bench_ensemble import StackedMembers
+
+    torch.manual_seed(0)
+    many, alone = StackedMembers(3, 4, 2, 1e-3, 0.5), StackedMembers(1, 4, 2, 1e-3, 0.5)
+    with torch.no_grad():
+        for a, b in zip(alone.leaves, many.leaves, strict=True):
+            a.copy_(b[:1])
+    batch = {"observation": torch.randn(3, 64, 4), "action": torch.rand(3, 64, 2) * 2 - 1,
+             "action_log_prob": torch.randn(3, 64), "advantage": torch.randn(3, 64, 1),
+             "value_target": torch.randn(3, 64, 1)}
+    batch["advantage"][1:] *= 100                     # others: large gradients, clipped
+    for _ in range(3):
+        many.step(batch)
+        alone.step({k: v[:1] for k, v in batch.items()})
+    for a, b in zip(alone.leaves, many.leaves, strict=True):
+        torch.testing.assert_close(a[0], b[0], rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(many.leaves[0][0], many.leaves[0][1])
