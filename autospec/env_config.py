@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = ["EnvConfig", "DoorConfig", "ENV_KINDS", "STATE_DIMS", "layout_for", "base_regions",
            "arm_default_regions", "build_world", "WorldDefaults", "world_defaults",
-           "horizon_reward_scale"]
+           "horizon_reward_scale", "horizon_discount"]
 
 ENV_KINDS = ("rooms", "gridworld100", "point3d", "panda")
 """the world kinds ``[env].kind`` names"""
@@ -150,14 +150,18 @@ class WorldDefaults:
     """the edge learner (``[train] learner``)"""
     train: dict[str, Any] = field(default_factory=dict)
     """``[train]`` keys; each learner takes those its configuration has"""
+    ppo_train: dict[str, Any] = field(default_factory=dict)
+    """``[train]`` keys only the PPO learner takes (settings measured with PPO alone)"""
     reward: dict[str, Any] = field(default_factory=dict)
     """``[reward]`` keys"""
     search: dict[str, Any] = field(default_factory=dict)
     """``[search]`` keys"""
 
-    def train_for(self, fields: set[str]) -> dict[str, Any]:
-        """The ``[train]`` defaults a learner whose configuration has ``fields`` takes."""
-        return {k: v for k, v in self.train.items() if k in fields}
+    def train_for(self, fields: set[str], learner: str) -> dict[str, Any]:
+        """The ``[train]`` defaults that ``learner``, whose configuration has ``fields``,
+        takes."""
+        keys = {**self.train, **(self.ppo_train if learner == "ppo" else {})}
+        return {k: v for k, v in keys.items() if k in fields}
 
 
 REWARD_SCALE_HORIZON = 30
@@ -175,13 +179,33 @@ def horizon_reward_scale(edge_horizon: int) -> float:
     return float(f"{min(1.0, (REWARD_SCALE_HORIZON / edge_horizon) ** 2):.3g}")
 
 
+DISCOUNT_HORIZONS = 1.5
+"""the discount's effective horizon ``1 / (1 - gamma)``, in edge horizons (see
+:func:`horizon_discount`)"""
+
+
+def horizon_discount(edge_horizon: int) -> float:
+    """The discount of an edge of ``edge_horizon`` steps in rooms-like worlds: the ``gamma``
+    whose effective horizon ``1 / (1 - gamma)`` is :data:`DISCOUNT_HORIZONS` edge horizons,
+    within ``[0.95, 0.99]`` (0.973 for 25 steps, 0.989 for 60, 0.99 from 67 on).
+
+    A step that a wall refuses leaves the robot where it was, so a policy pressed against the
+    wall beside a door still collects nearly the distance reward of one that goes through:
+    with ``gamma = 0.99`` on a 25-step edge the two differ too little in value for PPO to
+    leave the wall (the generated suite's `past` edges learned from all of their source
+    region: 3 of 8 trainings learned at 0.99, 8 of 8 at 0.97; ``docs/results.md``).
+    """
+    return round(min(0.99, max(0.95, 1.0 - 1.0 / (DISCOUNT_HORIZONS * edge_horizon))), 4)
+
+
 def world_defaults(env: EnvConfig) -> WorldDefaults:
     """The defaults of the world ``env`` describes (docs/scenario.md lists them per kind).
 
     Every world: edges stop once a confirmed 98% of their episodes succeed (at 95% a path of
     one or two edges could end below 0.98 on 500 fresh episodes), and rewards are
     scaled by the edge horizon (:func:`horizon_reward_scale`). Rooms-like worlds shape the
-    reward by the geodesic distance (the straight line points at walls). gridworld100's long
+    reward by the geodesic distance (the straight line points at walls), and PPO discounts by
+    the edge horizon (:func:`horizon_discount`). gridworld100's long
     maze edges: normalised observations, no restarts and no giving up (a first success can
     take 250k frames), and each edge starts from the policy that led to its source. The
     PyBullet arm: 8 env copies, 64 evaluation episodes and 64-episode early-stop checks (one
@@ -191,8 +215,10 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
     reward: dict[str, Any] = {}
     search: dict[str, Any] = {}
+    ppo: dict[str, Any] = {}
     if env.kind in ("rooms", "gridworld100"):
         reward["shaping"] = "geodesic"
+        ppo["gamma"] = horizon_discount(env.edge_horizon)
     if env.kind == "gridworld100":
         train.update(normalize_observations=True, restart_after=0, give_up_after=0)
         search["warm_start"] = True
@@ -200,7 +226,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
         train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256,
                      early_stop_check=64, early_stop_success=0.95)
         search.update(eval_episodes=64, final_episodes=64)
-    return WorldDefaults("ppo", train, reward, search)
+    return WorldDefaults("ppo", train, ppo, reward, search)
 
 
 @lru_cache(maxsize=32)

@@ -253,7 +253,7 @@ def _train(raw: Mapping[str, Any], source: str, defaults: WorldDefaults,
         cls = learner_config_class(name, f"{source}: [train]")
     except ConfigError as e:
         raise SpecError(str(e)) from None
-    own = defaults.train_for({f.name for f in fields(cls)})
+    own = defaults.train_for({f.name for f in fields(cls)}, name)
     return _settings(cls, {"train": {**table, "learner": name}}, "train", source, own)
 
 

@@ -81,11 +81,12 @@ def _world_defaults() -> str:
            "from the defaults listed above, then the world's below, then the file's own keys "
            "(`[train] learner` and `--learner` pick the learner; a learner takes the `[train]` "
            "keys its table has). The reward scale follows the edge horizon `H`: "
-           "`min(1, (30 / H)^2)`.", "",
+           "`min(1, (30 / H)^2)`; in rooms-like worlds PPO's `gamma` does too: "
+           "`1 - 1 / (1.5 H)` within `[0.95, 0.99]`.", "",
            "| kind | learner | [train] | [reward] | [search] |", "|---|---|---|---|---|"]
     for kind in ENV_KINDS:
         d = world_defaults(EnvConfig(kind=kind, start="START"))
-        train = {k: v for k, v in d.train.items() if k != "reward_scale"}
+        train = {k: v for k, v in d.train.items() if k != "reward_scale"}   # per horizon
         cells = [", ".join(f"`{k} = {json.dumps(v)}`" for k, v in t.items()) or "-"
                  for t in (train, d.reward, d.search)]
         out.append(f"| {kind} | {d.learner} | " + " | ".join(cells) + " |")

@@ -153,7 +153,15 @@ def test_the_composed_policy_scores_the_path_estimate_on_the_point3d_twin_of_pan
     hi = math.prod(e["success_ci95"][1] for e in edges)
     c_lo, c_hi = res["success_ci95"]
     assert c_lo <= hi and lo <= c_hi, (estimate, (lo, hi), res["success_probability"])
-    assert c_lo - 0.02 <= estimate <= c_hi + 0.02
+    # a two-sample test at 99%: each edge's evaluation is binomial on its episodes, counted
+    # twice because a later edge's start states are a resample of the arrivals before it
+    # (over seeds the two sides differ by 0.03 rms, with no bias)
+    se_composed = (c_hi - c_lo) / (2 * 1.96)
+    se_estimate = estimate * math.sqrt(sum(
+        2 * ((e["success_ci95"][1] - e["success_ci95"][0]) / (2 * 1.96)
+             / e["success_probability"]) ** 2 for e in edges))
+    assert abs(estimate - res["success_probability"]) <= \
+        2.58 * math.hypot(se_composed, se_estimate), (estimate, res["success_ci95"])
     final = res["final_evaluation"]
     assert final["horizon"] == 6
     first, both = final["stages_completed"]

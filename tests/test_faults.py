@@ -158,11 +158,13 @@ def _bad_meta(policy: Path, meta: Path) -> None:
     meta.write_text(meta.read_text()[:40])
 
 
-def _claims_more(policy: Path, meta: Path) -> None:
-    """meta.json's saved evaluation far above what the weights achieve."""
+def _claims_otherwise(policy: Path, meta: Path) -> None:
+    """meta.json's saved evaluation far from what the weights achieve (the other end of
+    [0, 1] from the saved value)."""
     data = read_json(meta)
-    data["evaluation"] = {**data["evaluation"], "success_probability": 0.97,
-                          "success_ci95": [0.92, 0.99]}
+    high = data["evaluation"]["success_probability"] < 0.5
+    data["evaluation"] = {**data["evaluation"], "success_probability": 0.97 if high else 0.03,
+                          "success_ci95": [0.92, 0.99] if high else [0.01, 0.08]}
     atomic_write_json(meta, data)
 
 
@@ -174,7 +176,7 @@ def _claims_more(policy: Path, meta: Path) -> None:
     (_garbage, "policy.pt", "cannot be read as weights"),
     (_pickle, "policy.pt", "cannot be read as weights"),
     (_bad_meta, "meta.json", "not a checkpoint record"),
-    (_claims_more, "policy.pt", "far outside its saved interval"),
+    (_claims_otherwise, "policy.pt", "far outside its saved interval"),
 ], ids=["nan", "checksum", "truncated", "garbage", "pickle", "meta", "interval"])
 def test_a_corrupt_checkpoint_is_learned_again_with_one_line_naming_it(
         run_copy: Path, corrupt, which: str, reason: str) -> None:

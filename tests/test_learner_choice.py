@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, strategies as st
 
 from autospec.cli import main
-from autospec.env_config import REWARD_SCALE_HORIZON, horizon_reward_scale
+from autospec.env_config import (DISCOUNT_HORIZONS, REWARD_SCALE_HORIZON, horizon_discount,
+                                 horizon_reward_scale)
 from autospec.io import read_json
 from autospec.scenario import load_scenario, parse_scenario, scenario_dir
 from autospec.specs import SpecError
@@ -99,8 +100,10 @@ def test_each_world_gives_its_defaults_and_the_file_overrides_them():
     assert rooms.train.reward_scale == 1.0 and not rooms.search.warm_start
     assert parse_scenario(TINY_NO_TRAIN + '[reward]\nshaping = "distance"\n'
                           ).reward.shaping == "distance"
+    assert rooms.train.gamma == horizon_discount(20) < PPOConfig().gamma
     long = parse_scenario(TINY_NO_TRAIN.replace("edge_horizon = 20", "edge_horizon = 60"))
-    assert long.train.reward_scale == 0.25
+    assert long.train.reward_scale == 0.25 and long.train.gamma == horizon_discount(60)
+    assert parse_scenario(TINY_NO_TRAIN + "[train]\ngamma = 0.9\n").train.gamma == 0.9
     maze = load_scenario("gridworld100", seed=1)
     assert maze.search.warm_start and maze.train.normalize_observations
     assert (maze.train.restart_after, maze.train.give_up_after) == (0, 0)
@@ -110,10 +113,20 @@ def test_each_world_gives_its_defaults_and_the_file_overrides_them():
         (8, 256, 64)
     point = parse_scenario(ARM.format(kind="point3d", horizon=3))
     assert point.train.num_envs == PPOConfig().num_envs and point.search.eval_episodes == 500
+    assert panda.train.gamma == point.train.gamma == PPOConfig().gamma   # not rooms-like
     panda_sac = parse_scenario(ARM.format(kind="panda", horizon=3), learner="sac")
     assert panda_sac.train.num_envs == 8    # the world's keys that SAC's table has
     assert parse_scenario(ARM.format(kind="panda", horizon=3) + "[train]\nnum_envs = 4\n"
                           "frames_per_batch = 1024\n").train.num_envs == 4
+
+
+@given(st.integers(1, 10_000), st.integers(1, 10_000))
+def test_the_discount_grows_with_the_edge_horizon_within_its_bounds(a, b):
+    lo, hi = sorted((a, b))
+    assert 0.95 <= horizon_discount(lo) <= horizon_discount(hi) <= 0.99
+    effective = 1 / (1 - horizon_discount(lo))
+    assert horizon_discount(lo) in (0.95, 0.99) or \
+        abs(effective - DISCOUNT_HORIZONS * lo) < 0.01 * effective
 
 
 @given(st.integers(1, 10_000), st.integers(1, 10_000))
