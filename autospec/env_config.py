@@ -193,7 +193,7 @@ def horizon_discount(edge_horizon: int) -> float:
     wall beside a door still collects nearly the distance reward of one that goes through:
     with ``gamma = 0.99`` on a 25-step edge the two differ too little in value for PPO to
     leave the wall (the generated suite's `past` edges learned from all of their source
-    region: 3 of 8 trainings learned at 0.99, 8 of 8 at 0.97; ``docs/results.md``).
+    region: 2 of 8 trainings learned at 0.99, 8 of 8 with this discount; ``docs/results.md``).
     """
     return round(min(0.99, max(0.95, 1.0 - 1.0 / (DISCOUNT_HORIZONS * edge_horizon))), 4)
 
