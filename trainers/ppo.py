@@ -397,8 +397,8 @@ class FusedClipLoss:
 
     The same operations in the same order as torchrl's loss (``functional=False``, no value
     clipping, no loss mask), so its values and gradients are bit-identical (a test checks),
-    without the tensordict clone, gets, sets and diagnostics of each call: about half the
-    cost of a gradient step at the learners' minibatch sizes (``learner_levers.json``).
+    without the tensordict clone, gets, sets and diagnostics of each call: a gradient step
+    takes 0.7x the time at the learners' minibatch sizes (``learner_levers.json``).
     """
 
     def __init__(self, loss_fn: ClipPPOLoss) -> None:
@@ -406,10 +406,9 @@ class FusedClipLoss:
         self.policy_net = actor.module[0].module           # observation -> (loc, scale)
         self.dist = actor.module[1]                        # the TanhNormal and its bounds
         self.value_net = critic.module                     # observation -> value
-        self.clip_low, self.clip_high = loss_fn._clip_bounds
+        self.clip_low, self.clip_high = loss_fn._clip_bounds      # log(1 -/+ clip_epsilon)
         self.critic_coeff = loss_fn.critic_coeff
         self.normalize_advantage = loss_fn.normalize_advantage
-        self.loss_critic_type = loss_fn.loss_critic_type
 
     @staticmethod
     def applies_to(loss_fn: ClipPPOLoss) -> bool:
