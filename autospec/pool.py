@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import multiprocessing as mp
+import pickle
 import sys
 from multiprocessing.pool import AsyncResult
 from typing import Any, Callable
@@ -59,8 +60,8 @@ def _init_worker(world_factory: Callable[[], World], learner: EdgeLearner,
     _WORKER["learner"] = learner
 
 
-def _run_in_worker(learn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
-    return learn(_WORKER["world"], _WORKER["learner"], *args)
+def _run_in_worker(learn: Callable[..., Any], args: bytes) -> bytes:
+    return pickle.dumps(learn(_WORKER["world"], _WORKER["learner"], *pickle.loads(args)))
 
 
 class EdgePool:
@@ -94,7 +95,10 @@ class EdgePool:
             return True
         if speculative and self.busy() >= self.workers:
             return False
-        self._jobs[key] = self._pool.apply_async(_run_in_worker, (learn, args))
+        # tensors travel by value: multiprocessing's own pickler would share their storage
+        # through a file-descriptor handshake, which a worker terminated by close() can break
+        # mid-way (a "Connection reset by peer" traceback from the sharer thread)
+        self._jobs[key] = self._pool.apply_async(_run_in_worker, (learn, pickle.dumps(args)))
         return True
 
     def busy(self) -> int:
@@ -107,7 +111,7 @@ class EdgePool:
     def take(self, key: str) -> Any:
         """Wait for ``key``'s task and return what it returned (a worker's error is raised
         here)."""
-        return self._jobs.pop(key).get()
+        return pickle.loads(self._jobs.pop(key).get())
 
     def close(self) -> None:
         """Stop the workers, abandoning tasks still under way."""

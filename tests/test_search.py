@@ -256,8 +256,14 @@ def test_worker_processes_learn_ahead_without_changing_the_result(tmp_path):
                                                                     workers=workers))
         return run_scenario(scen, seed=0, out_dir=tmp_path / folder, log=lambda s: None).result
 
+    from multiprocessing import resource_sharer
+
+    sharer = resource_sharer._resource_sharer
+    listening = sharer._listener                  # made on the first fd handed to a child
     one, two = run(1, "one"), run(2, "two")
     assert two["search"]["workers"] == 2
+    # tensors went by value: no file-descriptor handshake a terminated worker could break
+    assert sharer._listener is listening
     fields = ("source", "target", "success_probability", "env_steps", "train_steps", "key")
     assert [{k: e[k] for k in fields} for e in two["edges"]] == \
         [{k: e[k] for k in fields} for e in one["edges"]]
