@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
+from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.envs import EnvBase
 
 from autospec.envs.base_specs import set_base_specs
@@ -174,17 +175,20 @@ def _bench_collector(layout: RoomsLayout, n: int, steps: int, repeats: int,
 
 
 class TrivialEnv(EnvBase):
-    """TorchRL's own floor: the rooms env's specs and keys, a step that computes nothing."""
+    """TorchRL's own floor: the rooms env's specs and keys, a step that computes nothing
+    (``obs_dim``: the width of ``"observation"``, 2 as in the rooms env)."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, obs_dim: int = 2) -> None:
         super().__init__(batch_size=torch.Size([n]))
         box = Bounded(low=torch.zeros(n, 2), high=torch.ones(n, 2), shape=(n, 2))
-        set_base_specs(self, box.clone(), box.clone(), action_dim=2)
-        self._zero = torch.zeros(n, 2)
+        obs = Bounded(low=torch.zeros(n, obs_dim), high=torch.ones(n, obs_dim),
+                      shape=(n, obs_dim))
+        set_base_specs(self, box.clone(), obs, action_dim=2)
+        self._zero, self._obs = torch.zeros(n, 2), torch.zeros(n, obs_dim)
         self._false = torch.zeros(n, 1, dtype=torch.bool)
 
     def _out(self) -> TensorDict:
-        return TensorDict({"state": self._zero, "observation": self._zero,
+        return TensorDict({"state": self._zero, "observation": self._obs,
                            "reward": torch.zeros(self.batch_size[0], 1), "done": self._false,
                            "terminated": self._false}, batch_size=self.batch_size)
 
@@ -204,34 +208,58 @@ def _per_call_us(fn: Callable[[], None], calls: int, repeats: int) -> float:
     return _best(lambda: [fn() for _ in range(calls)], repeats) / calls * 1e6
 
 
+class _OpCounter(TorchDispatchMode):
+    """Counts the ATen ops a call dispatches, views apart (they move no data)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.counts = {"compute": 0, "view": 0}
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.counts["view" if func.is_view else "compute"] += 1
+        return func(*args, **(kwargs or {}))
+
+
 def overhead(layout: RoomsLayout, repeats: int, large: int = 8192) -> dict:
-    """Microseconds per call at N = 1 of ``env.step`` (rooms, trivial env: TorchRL's floor),
-    the edge env's ``step`` and ``step_and_maybe_reset``, and the dynamics alone
-    (``rooms_step``); steps/s of the same at N = ``large``."""
+    """Microseconds per call at N = 1 of ``env.step`` (rooms eager and compiled, trivial env:
+    TorchRL's floor), the edge env's ``step`` and ``step_and_maybe_reset``, the dynamics alone
+    (``rooms_step``) and one float64 add; steps/s of the same at N = ``large``; and how many
+    ATen ops one eager ``rooms_step`` dispatches (each pays the eager per-op cost)."""
     tables = layout_tensors(layout)
     out: dict = {}
     for n, calls in ((1, 2000), (large, 100)):
         gen = torch.Generator().manual_seed(0)
         action = torch.rand(n, 2, generator=gen) * 2 - 1
         rooms, trivial = RoomsEnv(layout, n, seed=0), TrivialEnv(n)
+        compiled = RoomsEnv(layout, n, seed=0, compile_dynamics=True)
         edge = _edge_env(layout, n, 10**6, False)           # no truncation inside the timing
         tds = {}
-        for name, env in (("rooms", rooms), ("trivial", trivial), ("edge", edge)):
+        for name, env in (("rooms", rooms), ("compiled", compiled), ("trivial", trivial),
+                          ("edge", edge)):
             td = env.reset()
             td.set("action", action)
             tds[name] = td
+        compiled.step(tds["compiled"])                       # compile outside the timing
         state = rooms.reset()["state"]
+        column = state[:, 0].double()
         fns = {"step_rooms": lambda: rooms.step(tds["rooms"]),
+               "step_rooms_compiled": lambda: compiled.step(tds["compiled"]),
                "step_trivial": lambda: trivial.step(tds["trivial"]),
                "step_edge": lambda: edge.step(tds["edge"]),
                "step_and_maybe_reset_edge": lambda: edge.step_and_maybe_reset(tds["edge"]),
-               "rooms_step_function": lambda: rooms_step(state, action, tables)}
+               "rooms_step_function": lambda: rooms_step(state, action, tables),
+               "one_float64_add": lambda: column + 1.0}
         times = {k: _per_call_us(f, calls, repeats) for k, f in fns.items()}
         if n == 1:
             out["N1_us_per_call"] = times
             out["N1_rooms_excess_over_torchrl_us"] = times["step_rooms"] - times["step_trivial"]
+            with _OpCounter() as counter:
+                rooms_step(state, action, tables)
+            out["rooms_step_aten_ops"] = counter.counts
         else:
-            out[f"N{n}_steps_per_s"] = {k: n / (v * 1e-6) for k, v in times.items()}
+            out[f"N{n}_steps_per_s"] = {k: n / (v * 1e-6) for k, v in times.items()
+                                        if k != "one_float64_add"}
+            out[f"N{n}_us_per_call"] = times
     return out
 
 
@@ -265,10 +293,12 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     layout = SIXTEEN_ROOMS
     if args.overhead_only:
+        load_before = os.getloadavg()[0]
+        timings = overhead(layout, args.repeats)
         result = {"layout": layout.name, "threads": torch.get_num_threads(),
-                  "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
-                  "shared_machine": "yes: other jobs ran on the same cores",
-                  "torch": torch.__version__, **overhead(layout, args.repeats)}
+                  "cpu_count": os.cpu_count(),
+                  "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+                  "torch": torch.__version__, **timings}
         print(json.dumps(result, indent=1))
         out = Path(args.out).with_name("envs_overhead.json")
         out.parent.mkdir(parents=True, exist_ok=True)

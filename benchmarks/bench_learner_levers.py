@@ -18,7 +18,13 @@ microseconds per call of each variant and the ratio to the first (the old way):
   sampling, ``from_any`` writes, for-loop Adam, ``ClipPPOLoss`` vs index sampling, direct
   writes, fused Adam, the fused loss);
 * ``loss``: ``ClipPPOLoss`` forward + backward vs :class:`~autospec.trainers.ppo.FusedClipLoss`,
-  the same arithmetic on plain tensors (bit-identical; adopted).
+  the same arithmetic on plain tensors (bit-identical; adopted);
+* ``ceiling``: where ``fast``'s frames per second are bounded. One batch costs its update
+  (GAE and the 16 gradient steps, as the learner runs them) plus its collection: the
+  collector on the real edge env, and on TorchRL's floor (:class:`benchmarks.bench_envs.
+  TrivialEnv`: the same keys and ``N``, a step that computes nothing) with the same actor.
+  ``frames_per_s`` turns each sum into frames per second: the update alone is what no faster
+  env or collector can beat.
 
 ``torch.set_num_threads(1)`` throughout (the learners' setting).
 """
@@ -45,9 +51,10 @@ from torchrl.objectives.value import GAE
 
 from autospec.trainers import PPOConfig
 from autospec.trainers.ppo import (FusedClipLoss, MinibatchSampler, _gradient_step, make_actor,
-                                   make_value)
+                                   make_adam, make_value)
 from autospec.trainers.protocol import env_dims, make_collector
 
+from .bench_envs import TrivialEnv
 from .bench_ppo import rooms_edge
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "learner_levers.json"
@@ -190,6 +197,44 @@ def _loss_lever(mb, obs_dim: int, action_dim: int, rounds: int) -> dict[str, flo
     return interleaved({"clip_ppo_loss": torchrl_loss, "fused": fused_loss}, rounds, 10)
 
 
+def ceiling(rounds: int) -> dict[str, dict[str, float]]:
+    """Microseconds per ``fast`` batch of its update and of its collection (real edge env,
+    TorchRL's trivial env), and the frames per second each sum allows."""
+    cfg = PPOConfig.preset("fast")
+    make_env, _ = rooms_edge((0, 1), 60)
+    flat, actor, critic, obs_dim, action_dim = _batch(cfg)
+    loss_fn = _loss(actor, critic)
+    opt = make_adam(loss_fn.parameters(), cfg.lr)
+    fused, sampler = FusedClipLoss(loss_fn), MinibatchSampler(flat.shape[0], cfg.minibatch_size)
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+    data = flat.reshape(cfg.num_envs, -1)
+
+    def update() -> None:
+        with torch.no_grad():
+            gae(data)
+        batch = data.reshape(-1)
+        for _ in range(cfg.num_epochs):
+            for index in sampler.epoch():
+                _gradient_step(loss_fn, opt, batch[index], cfg.max_grad_norm, fused)
+
+    collectors = {name: make_collector(env, actor, torch.device("cpu"),
+                                       frames_per_batch=cfg.frames_per_batch, total_frames=-1)
+                  for name, env in (("collect_edge", make_env(cfg.num_envs)),
+                                    ("collect_trivial", TrivialEnv(cfg.num_envs, obs_dim)))}
+    iters = {name: iter(c) for name, c in collectors.items()}
+    timings = interleaved({"update": update,
+                           **{name: (lambda it=it: next(it)) for name, it in iters.items()}},
+                          rounds, 1)
+    for c in collectors.values():
+        c.shutdown()
+    frames = cfg.frames_per_batch
+    us = timings["update"]
+    allowed = {"update_only": frames / (us * 1e-6),
+               "update_and_trivial_env": frames / ((us + timings["collect_trivial"]) * 1e-6),
+               "update_and_edge_env": frames / ((us + timings["collect_edge"]) * 1e-6)}
+    return {"us_per_batch": timings, "frames_per_s": allowed}
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=30)
@@ -197,16 +242,20 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
+    load_before = os.getloadavg()[0]
     levers = run(args.rounds)
+    bounds = ceiling(args.rounds)
     for name, times in levers.items():
         first = next(iter(times.values()))
         cells = ", ".join(f"{k} {v:.0f} µs ({v / first:.2f}x)" for k, v in times.items())
         print(f"{name:>10}: {cells}")
+    print("   ceiling: " + ", ".join(f"{k} {v:.0f} µs" for k, v in bounds["us_per_batch"].items())
+          + " per batch of 2048 frames; frames/s allowed: "
+          + ", ".join(f"{k} {v:,.0f}" for k, v in bounds["frames_per_s"].items()))
     result = {"threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
               "machine": platform.machine(), "torch": torch.__version__,
-              "load_average_1min": os.getloadavg()[0],
-              "shared_machine": "yes: other jobs ran on the same cores",
-              "rounds": args.rounds, "median_us_per_call": levers}
+              "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+              "rounds": args.rounds, "median_us_per_call": levers, "ceiling": bounds}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     return result
