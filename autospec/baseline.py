@@ -108,6 +108,7 @@ def run_monolithic(scenario: Scenario, *, seed: int = 0, out_dir: str | Path = "
         if hasattr(env, "set_start_sampler"):
             env.set_start_sampler(world.initial)
         return env
+    make_base_env.max_copies = world.max_copies          # see trainers.protocol.copies_per_call
 
     probe = make_task_env(make_base_env(1), graph, horizon)
     obs_dim, action_dim = env_dims(probe)

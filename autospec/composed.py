@@ -160,7 +160,8 @@ class ComposedResult:
 
 def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, original,
                       n: int, generator: torch.Generator) -> ComposedResult:
-    """Run the composed policy along ``path`` for ``n`` episodes in ONE batched rollout.
+    """Run the composed policy along ``path`` for ``n`` episodes in ONE batched rollout (in
+    rounds of ``world.max_copies`` copies where the world caps them).
 
     Every stage gets its edge's horizon (``world.edge_horizon``, the horizon it was learned
     and evaluated with), and the rollout lasts their sum, so that the composed policy is the
@@ -176,10 +177,10 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
 
     from autospec.envs.edge_task import edge_geodesic
     from autospec.specs.semantics import graph_satisfies, spec_satisfies
-    from autospec.trainers.evaluate import wilson_interval
+    from autospec.trainers.evaluate import rollouts_in_rounds, wilson_interval
     from autospec.trainers.protocol import draw_seed
 
-    env = world.make_base_env(n)
+    env = world.make_base_env(n if world.max_copies is None else min(n, world.max_copies))
     stages = []
     for u, v in zip(path, path[1:]):
         target = graph.target_region((u, v))
@@ -194,8 +195,15 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
     with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC), \
             torch.no_grad():
         torch.manual_seed(draw_seed(generator))
-        rollout = env.rollout(horizon, policy, break_when_any_done=False)
-        final_stage = policy._advance(rollout["next", "state"][:, -1])
+
+        def with_final_stage(rollout: TensorDictBase) -> TensorDictBase:
+            final = policy._advance(rollout["next", "state"][:, -1])
+            rollout["final_stage"] = final[:, None].expand(rollout.shape).clone()
+            return rollout
+
+        rollout = rollouts_in_rounds(env, policy, n, horizon, before=policy.reset,
+                                     after=with_final_stage)
+        final_stage = rollout["final_stage"][:, 0]
     env.close()
     states = torch.cat([rollout["state"][:, :1], rollout["next", "state"]], dim=1)
     ok = spec_satisfies(original, states)

@@ -109,6 +109,7 @@ class EdgeTask:
         def make_env(n: int) -> EnvBase:
             return make_edge_env(world.make_base_env(n), self.target, self.safety, start,
                                  self.horizon, reward=self.reward)
+        make_env.max_copies = world.max_copies          # see trainers.protocol.copies_per_call
         return make_env
 
 

@@ -164,6 +164,10 @@ class WorldDefaults:
         return {k: v for k, v in keys.items() if k in fields}
 
 
+PYBULLET_COPIES = 8
+"""env copies of the PyBullet arm per call: what its edges train on and how many simulators
+one evaluation builds at once (each takes ~0.1 s and ~90 MB to build)"""
+
 REWARD_SCALE_HORIZON = 30
 """edges up to this many steps keep their rewards unscaled (see :func:`horizon_reward_scale`)"""
 
@@ -208,8 +212,9 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     the edge horizon (:func:`horizon_discount`). gridworld100's long
     maze edges: normalised observations, no restarts and no giving up (a first success can
     take 250k frames), and each edge starts from the policy that led to its source. The
-    PyBullet arm: 8 env copies, 64 evaluation episodes and 64-episode early-stop checks (one
-    simulator, ~90 MB, each) that stop at 95% (98% of 64 would allow a single failure).
+    PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
+    copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
+    that stop at 95% (98% of 64 would allow a single failure).
     """
     train: dict[str, Any] = {"early_stop_success": 0.98,
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
@@ -223,7 +228,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
         train.update(normalize_observations=True, restart_after=0, give_up_after=0)
         search["warm_start"] = True
     if env.kind == "panda":
-        train.update(num_envs=8, frames_per_batch=1024, minibatch_size=256,
+        train.update(num_envs=PYBULLET_COPIES, frames_per_batch=1024, minibatch_size=256,
                      early_stop_check=64, early_stop_success=0.95)
         search.update(eval_episodes=64, final_episodes=64)
     return WorldDefaults("ppo", train, ppo, reward, search)
@@ -341,4 +346,5 @@ def build_world(env: EnvConfig, regions: Mapping[str, Named], reward: EdgeReward
         return e
 
     return World(env.kind, make_arm, initial, 3, env.edge_horizon, env.task_horizon,
-                 tuple(regions.items()), draw_arm_world, reward)
+                 tuple(regions.items()), draw_arm_world, reward,
+                 max_copies=PYBULLET_COPIES if env.kind == "panda" else None)

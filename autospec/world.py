@@ -52,6 +52,10 @@ class World:
     """the farthest one step can move the state (rooms: 1 unit), if bounded; with
     ``free_boxes`` it lets the search skip edges whose target lies farther along every path
     than ``edge_horizon`` steps can go"""
+    max_copies: int | None = None
+    """the most env copies one evaluation builds at once (None: one per episode). Worlds whose
+    copies are costly simulators (PyBullet's arm: ~0.1 s and ~90 MB each) evaluate in rounds
+    of this many copies (``autospec.trainers.evaluate.rollouts_in_rounds``)"""
 
 
 def sampler_fingerprint(sampler: StartSampler) -> str:

@@ -128,8 +128,8 @@ GREEN = { box = [[0.09, 0.09, 0.10], [0.14, 0.14, 0.22]] }
 formula = "(achieve RED ensuring !WALL); (achieve GREEN ensuring !WALL)"
 [search]
 edge_budget = 8192
-eval_episodes = 512
-final_episodes = 1024
+eval_episodes = 2048
+final_episodes = 4096
 refine = false
 [train]
 preset = "fast"
@@ -149,19 +149,19 @@ def test_the_composed_policy_scores_the_path_estimate_on_the_point3d_twin_of_pan
     edges = [e for e in res["edges"] if e["status"] == "learned"]
     estimate = res["path_probability_estimate"]
     assert 0.05 < estimate < 0.95                  # neither edge trivial: the check can fail
-    lo = math.prod(e["success_ci95"][0] for e in edges)
-    hi = math.prod(e["success_ci95"][1] for e in edges)
     c_lo, c_hi = res["success_ci95"]
-    assert c_lo <= hi and lo <= c_hi, (estimate, (lo, hi), res["success_probability"])
-    # a two-sample test at 99%: each edge's evaluation is binomial on its episodes, counted
-    # twice because a later edge's start states are a resample of the arrivals before it
-    # (over seeds the two sides differ by 0.03 rms, with no bias)
+    # a two-sample test at 99.9%: each edge's evaluation is binomial on its episodes, counted
+    # twice because a later edge's start states are a resample of a finite set of arrivals
+    # (over seeds the two sides differ by 0.03 rms at 512 and 1024 episodes, with no bias).
+    # Overlapping the composed interval with the product of the edges' intervals would leave
+    # that second variance out: on one CPU it failed a run whose estimate and composed score
+    # were 1.7 and 1.4 sigma either side of what 4096 fresh episodes gave
     se_composed = (c_hi - c_lo) / (2 * 1.96)
     se_estimate = estimate * math.sqrt(sum(
         2 * ((e["success_ci95"][1] - e["success_ci95"][0]) / (2 * 1.96)
              / e["success_probability"]) ** 2 for e in edges))
     assert abs(estimate - res["success_probability"]) <= \
-        2.58 * math.hypot(se_composed, se_estimate), (estimate, res["success_ci95"])
+        3.29 * math.hypot(se_composed, se_estimate), (estimate, res["success_ci95"])
     final = res["final_evaluation"]
     assert final["horizon"] == 6
     first, both = final["stages_completed"]

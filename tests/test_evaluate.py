@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 
 from autospec.trainers import EvalResult, evaluate, wilson_interval
+from autospec.trainers import PPOLearner
 from autospec.trainers.evaluate import find_horizon
+from autospec.trainers.protocol import copies_per_call
 
 from toy_envs import (OBSTACLE, START, TARGET, constant_policy, goal_policy,
                       nine_rooms_edge_factory, toy_edge_factory)
@@ -140,6 +142,28 @@ def test_evaluate_is_reproducible_and_deterministic() -> None:
     assert torch.allclose(a.episodes["action"], bound * torch.tanh(a.episodes["loc"]))
     with pytest.raises(ValueError, match="n >= 1"):
         evaluate(policy, make_env, 0)
+
+
+def test_a_factory_with_max_copies_evaluates_in_rounds_of_that_many_copies() -> None:
+    make_env, built = toy_edge_factory(10), []
+
+    def capped(num_envs: int):
+        built.append(num_envs)
+        return make_env(num_envs)
+
+    capped.max_copies = 8
+    policy = PPOLearner().build_policy(4, 2)
+    res = evaluate(policy, capped, 30, generator=torch.Generator().manual_seed(5))
+    assert built == [8]                                 # one env of 8 copies, 4 rounds
+    assert res.n == 30 and res.episodes.batch_size == (30, 10) and len(res.buffer) == 30
+    assert res.env_steps == 30 * 10 and bool(START.contains(res.start_states).all())
+    # the rounds draw fresh starts: no two episodes share a start state
+    assert torch.unique(res.start_states, dim=0).shape[0] == 30
+    scripted = evaluate(goal_policy(), capped, 30)        # every round's episodes succeed
+    assert scripted.p == 1.0 and bool(TARGET.contains(scripted.arrival_states).all())
+    again = evaluate(policy, capped, 30, generator=torch.Generator().manual_seed(5))
+    assert torch.equal(res.episodes["action"], again.episodes["action"])
+    assert copies_per_call(capped, 5) == 5 and copies_per_call(make_env, 500) == 500
 
 
 def test_evaluate_on_a_nine_rooms_edge() -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 
 import pytest
 import torch
+from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
 
 from autospec.envs.panda import PandaEnv, PandaParams, make_panda_wall_env, panda_wall_task
@@ -213,3 +215,32 @@ def test_an_episode_begins_exactly_where_another_ended_joints_and_velocities_too
     drawn, sims = starts.draw(64, torch.Generator().manual_seed(0))
     replaced = starts.issued_by_pool(drawn)
     assert bool(torch.isnan(sims[replaced]).all()) and bool(torch.isfinite(sims[~replaced]).all())
+
+
+def test_an_arm_evaluation_builds_at_most_the_worlds_copies_and_runs_in_rounds() -> None:
+    from autospec.edges import EdgeTask
+    from autospec.env_config import PYBULLET_COPIES
+    from autospec.scenario import load_scenario
+    from autospec.trainers import evaluate
+
+    scenario = load_scenario("panda_wall")
+    world = scenario.world()
+    assert world.max_copies == PYBULLET_COPIES
+    built = []
+    base = world.make_base_env
+
+    def counted(n: int):
+        built.append(n)
+        return base(n)
+
+    world = dataclasses.replace(world, make_base_env=counted)
+    graph = scenario.graph
+    edge = graph.edge("start", "RED")
+    task = EdgeTask(world.initial, graph.target_region(edge.key), edge.safety,
+                    world.edge_horizon, world.edge_reward)
+    policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[:-1] + (3,)),
+                              in_keys=["observation"], out_keys=["action"])
+    res = evaluate(policy, task.env_factory(world, evaluation=True), 2 * PYBULLET_COPIES)
+    assert built == [PYBULLET_COPIES] and res.n == 2 * PYBULLET_COPIES
+    assert res.episodes.batch_size == (2 * PYBULLET_COPIES, world.edge_horizon)
+    assert torch.unique(res.start_states, dim=0).shape[0] == 2 * PYBULLET_COPIES

@@ -4,7 +4,9 @@
 and runs ``env.rollout(max_steps, policy, break_when_any_done=False)`` under
 ``ExplorationType.DETERMINISTIC``: ``n`` episodes in ``max_steps`` batched calls, no Python
 loop over episodes. A copy whose episode ends early is reset by the rollout and keeps
-simulating; those steps are counted (``env_steps``) but masked out (``mask``).
+simulating; those steps are counted (``env_steps``) but masked out (``mask``). A factory
+with a ``max_copies`` (the PyBullet arm: each copy is a simulator that takes ~0.1 s and
+~90 MB to build) gets rounds of that many copies instead (:func:`rollouts_in_rounds`).
 
 The episodes come back as a TensorDict ``[episodes, time]`` (see :class:`EvalResult`) and in a
 torchrl ``ReplayBuffer`` over ``LazyTensorStorage`` (one item per episode), for the refinement
@@ -13,6 +15,7 @@ operators; the arrival states of the successful episodes are the next edge's sta
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -23,10 +26,10 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from .protocol import MakeEnv, seeded_env, seeded_torch
+from .protocol import MakeEnv, copies_per_call, seeded_env, seeded_torch
 
 __all__ = ["EvalResult", "evaluate", "evaluate_best_mode", "FixedModePolicy", "wilson_interval",
-           "episode_view", "find_horizon"]
+           "episode_view", "find_horizon", "rollouts_in_rounds"]
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -147,6 +150,26 @@ def episode_view(rollout: TensorDictBase) -> TensorDict:
     return out
 
 
+def rollouts_in_rounds(env: EnvBase, policy: TensorDictModuleBase, n: int, horizon: int, *,
+                       before: Callable[[], None] | None = None,
+                       after: Callable[[TensorDictBase], TensorDictBase] | None = None
+                       ) -> TensorDictBase:
+    """``n`` episodes ``[n, horizon]`` from rollouts of all of ``env``'s copies, as many
+    rounds as it takes (one when ``env`` has ``n`` copies), each starting with a reset.
+
+    :param before: called before each round (e.g. to reset a stateful policy).
+    :param after: maps each round's rollout before the rounds are joined.
+    """
+    copies = int(env.batch_size[0])
+    rounds = []
+    for _ in range(-(-n // copies)):            # rounds of copies, not a loop over episodes
+        if before is not None:
+            before()
+        rollout = env.rollout(horizon, policy, break_when_any_done=False)
+        rounds.append(after(rollout) if after is not None else rollout)
+    return rounds[0] if len(rounds) == 1 else torch.cat(rounds)[:n]
+
+
 def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
              max_steps: int | None = None, generator: torch.Generator | None = None,
              deterministic: bool = True, num_threads: int = 1) -> EvalResult:
@@ -154,7 +177,8 @@ def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
 
     :param policy: maps ``"observation"`` -> ``"action"`` on a batch.
     :param make_env: the edge env factory of the learner protocol.
-    :param n: episodes (= parallel env copies).
+    :param n: episodes (= parallel env copies, unless the factory caps them: see
+        :func:`~autospec.trainers.protocol.copies_per_call`).
     :param max_steps: rollout length; default: the env's ``StepCounter`` horizon (every
         episode then ends inside the rollout).
     :param generator: seeds the env (``env.set_seed``) and torch's RNG (inside ``fork_rng``);
@@ -165,13 +189,13 @@ def evaluate(policy: TensorDictModule, make_env: MakeEnv, n: int = 500, *,
     if n <= 0:
         raise ValueError(f"evaluate needs n >= 1 episodes, got {n}")
     generator = generator if generator is not None else torch.Generator().manual_seed(0)
-    env = seeded_env(make_env, n, generator)
+    env = seeded_env(make_env, copies_per_call(make_env, n), generator)
     horizon = max_steps if max_steps is not None else find_horizon(env)
     if horizon is None:
         raise ValueError("evaluate: the env has no StepCounter horizon; pass max_steps")
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with seeded_torch(generator, num_threads), set_exploration_type(mode), torch.no_grad():
-        rollout = env.rollout(horizon, policy, break_when_any_done=False)
+        rollout = rollouts_in_rounds(env, policy, n, horizon)
     env.close()
     episodes = episode_view(rollout)
     success = episodes["success"][:, 0]

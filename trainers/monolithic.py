@@ -27,9 +27,9 @@ from autospec.specs.semantics import spec_satisfies
 from autospec.specs.spec import Spec
 
 from .config import PPOConfig
-from .evaluate import wilson_interval
+from .evaluate import rollouts_in_rounds, wilson_interval
 from .ppo import PPOLearner
-from .protocol import TrainResult, seeded_env, seeded_torch
+from .protocol import TrainResult, copies_per_call, seeded_env, seeded_torch
 
 __all__ = ["monolithic_config", "train_monolithic", "MonolithicEval", "evaluate_monolithic"]
 
@@ -124,10 +124,11 @@ def evaluate_monolithic(policy: TensorDictModule, make_base_env: MakeBaseEnv,
     """
     if n < 1:
         raise ValueError(f"evaluate_monolithic needs n >= 1 episodes, got {n}")
-    env = seeded_env(lambda k: make_task_env(make_base_env(k), graph, horizon), n, generator)
+    env = seeded_env(lambda k: make_task_env(make_base_env(k), graph, horizon),
+                     copies_per_call(make_base_env, n), generator)
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with seeded_torch(generator), set_exploration_type(mode), torch.no_grad():
-        rollout = env.rollout(horizon, policy, break_when_any_done=False)
+        rollout = rollouts_in_rounds(env, policy, n, horizon)
     env.close()
     done = rollout["next", "done"].squeeze(-1)                       # [n, T]
     step_valid = (done.cumsum(1) - done.long()) == 0                 # up to the first done

@@ -59,10 +59,19 @@ __all__ = ["CurvePoint", "TrainResult", "EdgeLearner", "SeededLearner", "MakeEnv
            "load_policy", "load_init", "env_dims", "draw_seed", "torch_threads", "seeded_torch",
            "seeded_env",
            "resolve_device", "DEVICES",
-           "env_device", "same_device", "on_device", "make_collector"]
+           "env_device", "same_device", "on_device", "make_collector", "copies_per_call"]
 
 MakeEnv = Callable[[int], EnvBase]
-"""``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies."""
+"""``make_env(num_envs) -> EnvBase``: builds the edge env with that many parallel copies.
+A factory may carry a ``max_copies`` attribute (see :func:`copies_per_call`)."""
+
+
+def copies_per_call(make_env: MakeEnv, n: int) -> int:
+    """How many copies an evaluation of ``n`` episodes builds at once: ``n``, or fewer where
+    the factory has a ``max_copies`` (worlds whose copies are costly simulators, such as
+    PyBullet's, run their evaluations in rounds of that many copies)."""
+    cap = getattr(make_env, "max_copies", None)
+    return n if cap is None else max(1, min(n, int(cap)))
 
 OnBatch = Callable[["CurvePoint", TensorDictModule], "bool | None"]
 """Optional learner hook ``on_batch(point, policy)``, called after each collected batch with
