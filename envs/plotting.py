@@ -390,7 +390,7 @@ def _polytope_edges(region: Region) -> list[np.ndarray] | None:
     or a hull: its real shape, not its bounding box); None for a box or any other region."""
     from scipy.spatial import ConvexHull
 
-    poly = as_polytope(region)
+    poly = as_polytope(region, drop_complements=True)    # a split RED & !WALL: RED's split
     if poly is None or tuple(poly.dims) != (0, 1, 2) or all(
             np.count_nonzero(a) == 1 for a in poly.A_np):
         return None

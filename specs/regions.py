@@ -667,10 +667,12 @@ def region_from_dict(d: Any, path: str = "region") -> Region:
                     f"polytope, and, or, not, named, everything, nothing)")
 
 
-def as_polytope(region: Region) -> Polytope | None:
+def as_polytope(region: Region, *, drop_complements: bool = False) -> Polytope | None:
     """``region`` as one :class:`Polytope` ``A x[dims] <= b`` when it is a box, a polytope or
     an intersection of these (names are transparent), else None — e.g. a PastRefine split of
-    a box, to draw or to take vertices of."""
+    a box, to draw or to take vertices of. ``drop_complements``: leave out the complements an
+    intersection holds (``RED & !WALL`` gives RED's polytope), which is a superset of the
+    region: for drawings, which draw the complemented region on its own."""
     parts: list[Region] = [region]
     rows: list[tuple[dict[int, float], float]] = []
     while parts:
@@ -685,6 +687,8 @@ def as_polytope(region: Region) -> Polytope | None:
         elif isinstance(r, Polytope):
             rows += [(dict(zip(r.dims, map(float, a))), float(beta))
                      for a, beta in zip(r.A, r.b)]
+        elif isinstance(r, Complement) and drop_complements:
+            continue
         elif not isinstance(r, Everything):
             return None
     if not rows:

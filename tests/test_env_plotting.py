@@ -87,3 +87,9 @@ def test_a_split_region_in_3d_is_drawn_as_its_polytope_not_its_bounding_box():
     assert segments.shape == (9, 2, 3)
     corners = {tuple(np.round(p, 6)) for p in segments.reshape(-1, 3)}
     assert corners == {(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (0, 1, 1)}
+    # what the search makes of panda_wall's RED: a vertex region RED & !WALL, then split
+    wall = Box([2.0, 0.0, 0.0], [3.0, 1.0, 1.0]).named("WALL")
+    searched = cube.named("RED") & ~wall & Halfspace([1.0, 1.0, 0.0], 1.0)
+    fig = draw_arm_world(regions={"RED": cube}, refined={"RED": searched})
+    _, dashed = [c for c in fig.axes[0].collections if isinstance(c, Line3DCollection)]
+    assert np.asarray(dashed._segments3d).shape == (9, 2, 3)

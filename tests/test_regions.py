@@ -137,3 +137,6 @@ def test_an_intersection_of_boxes_and_halfspaces_is_one_polytope_and_others_are_
     assert torch.equal(poly.contains(x), split.contains(x))
     assert as_polytope(Box([0.0, 0.0], [1.0, 1.0]) & Ball([0.0, 0.0], 1.0)) is None
     assert as_polytope(EVERYTHING) is None
+    outside = split & ~Box([5.0, 5.0], [6.0, 6.0])
+    assert as_polytope(outside) is None                      # a complement is not convex
+    assert as_polytope(outside, drop_complements=True) == poly    # a superset, for drawings
