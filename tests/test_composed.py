@@ -155,7 +155,7 @@ def test_the_composed_policy_scores_the_path_estimate_on_the_point3d_twin_of_pan
     # (over seeds the two sides differ by 0.03 rms at 512 and 1024 episodes, with no bias).
     # Overlapping the composed interval with the product of the edges' intervals would leave
     # that second variance out: on one CPU it failed a run whose estimate and composed score
-    # were 1.7 and 1.4 sigma either side of what 4096 fresh episodes gave
+    # were 1.7 and 2.3 sigma either side of what 4096 fresh episodes gave
     se_composed = (c_hi - c_lo) / (2 * 1.96)
     se_estimate = estimate * math.sqrt(sum(
         2 * ((e["success_ci95"][1] - e["success_ci95"][0]) / (2 * 1.96)
