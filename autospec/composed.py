@@ -178,9 +178,9 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
     from autospec.envs.edge_task import edge_geodesic
     from autospec.specs.semantics import graph_satisfies, spec_satisfies
     from autospec.trainers.evaluate import rollouts_in_rounds, wilson_interval
-    from autospec.trainers.protocol import draw_seed
+    from autospec.trainers.protocol import copies_per_call, draw_seed
 
-    env = world.make_base_env(n if world.max_copies is None else min(n, world.max_copies))
+    env = world.make_base_env(copies_per_call(world, n))
     stages = []
     for u, v in zip(path, path[1:]):
         target = graph.target_region((u, v))

@@ -66,10 +66,10 @@ MakeEnv = Callable[[int], EnvBase]
 A factory may carry a ``max_copies`` attribute (see :func:`copies_per_call`)."""
 
 
-def copies_per_call(make_env: MakeEnv, n: int) -> int:
+def copies_per_call(make_env: MakeEnv | Any, n: int) -> int:
     """How many copies an evaluation of ``n`` episodes builds at once: ``n``, or fewer where
-    the factory has a ``max_copies`` (worlds whose copies are costly simulators, such as
-    PyBullet's, run their evaluations in rounds of that many copies)."""
+    the factory (or the :class:`~autospec.world.World`) has a ``max_copies`` (worlds whose
+    copies are costly simulators, such as PyBullet's, evaluate in rounds of that many)."""
     cap = getattr(make_env, "max_copies", None)
     return n if cap is None else max(1, min(n, int(cap)))
 
