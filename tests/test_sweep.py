@@ -203,6 +203,17 @@ def test_local_pool_runs_two_trials(tiny: Path, tmp_path: Path) -> None:
     assert "| tiny | dirl | 1/1 |" in (out / "summary.md").read_text()
     assert all(p.exists() for p in outcome.plots["tiny"])
 
+    from benchmarks.sweep_runs import main as collect_runs    # the results tables' records
+    collect_runs([str(out), "--out", str(tmp_path / "runs.json"), "--commit", "abc1234"])
+    records = read_json(tmp_path / "runs.json")
+    assert records["commit"] == "abc1234"
+    assert [(r["variant"], r["seed"]) for r in records["rows"]] == [("autospec", 0), ("dirl", 0)]
+    for r in records["rows"]:
+        result = read_json(out / f"tiny/{r['variant']}-seed0/result.json")
+        assert r["success_probability"] == result["success_probability"]
+        assert r["edges"] == [[e["source"], e["target"], e["success_probability"]]
+                              for e in result["edges"]] and len(r["edges"]) >= 1
+
 
 def test_a_killed_worker_is_recorded_and_retried(tiny: Path, tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
