@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import subprocess
 from pathlib import Path
 from typing import Any
 
 from autospec.io import atomic_write_json
 from autospec.result import RunResult
+from benchmarks import current_commit
 
 
 def run_record(variant: str, seed: int, result: RunResult) -> dict[str, Any]:
@@ -55,12 +55,6 @@ def collect(sweep_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _commit() -> str:
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                         text=True, cwd=Path(__file__).resolve().parent)
-    return out.stdout.strip() or "unknown"
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep_dir", type=Path)
@@ -70,7 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--machine", default="", help="the machine, in words")
     args = ap.parse_args(argv)
     rows = collect(args.sweep_dir)
-    atomic_write_json(args.out, {"commit": args.commit or _commit(), "command": args.command,
+    atomic_write_json(args.out, {"commit": args.commit or current_commit(), "command": args.command,
                                  "machine": args.machine, "rows": rows})
     for r in rows:
         print(f"{r['variant']:>9} seed {r['seed']}: {r['success_probability']:.3f} "
