@@ -214,7 +214,9 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     take 250k frames), and each edge starts from the policy that led to its source. The
     PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
     copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
-    that stop at 95% (98% of 64 would allow a single failure).
+    that stop at 95% (98% of 64 would allow a single failure), and 512 end-to-end episodes:
+    the final evaluation runs once per candidate path, in rounds of the 8 simulators (about 15
+    s of a 15-minute run), where 64 episodes left an interval 0.2 wide.
     """
     train: dict[str, Any] = {"early_stop_success": 0.98,
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
@@ -230,7 +232,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     if env.kind == "panda":
         train.update(num_envs=PYBULLET_COPIES, frames_per_batch=1024, minibatch_size=256,
                      early_stop_check=64, early_stop_success=0.95)
-        search.update(eval_episodes=64, final_episodes=64)
+        search.update(eval_episodes=64, final_episodes=512)
     return WorldDefaults("ppo", train, ppo, reward, search)
 
 

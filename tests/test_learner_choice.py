@@ -155,11 +155,16 @@ def test_the_shipped_files_pin_no_learner_settings_and_explain_every_reward_pin(
 @pytest.mark.parametrize("learner", ["ppo", "sac"])
 def test_the_arm_worlds_batches_fit_the_simulators_one_process_may_hold(learner):
     """Every batch the defaults build on the arm (training copies, evaluations, the final
-    evaluation and PPO's early-stop check) stays within MAX_PANDA_ENVS simulators."""
+    evaluation and PPO's early-stop check) stays within MAX_PANDA_ENVS simulators: episodes
+    beyond the world's copies run in rounds."""
     from autospec.envs.panda import MAX_PANDA_ENVS
+    from autospec.trainers.protocol import copies_per_call
 
     sc = load_scenario("panda_wall", learner=learner)
-    batches = [sc.train.num_envs, sc.search.eval_episodes, sc.search.final_episodes]
+    world = sc.world()
+    episodes = [sc.search.eval_episodes, sc.search.final_episodes]
     if learner == "ppo":
-        batches.append(sc.train.early_stop_check)
+        episodes.append(sc.train.early_stop_check)
+    batches = [sc.train.num_envs] + [copies_per_call(world, n) for n in episodes]
     assert max(batches) <= MAX_PANDA_ENVS, batches
+    assert sc.search.final_episodes >= 256     # end-to-end intervals narrower than 0.1
