@@ -215,8 +215,9 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
     copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
     that stop at 95% (98% of 64 would allow a single failure), and 512 end-to-end episodes:
-    the final evaluation runs once per candidate path, in rounds of the 8 simulators (about 15
-    s of a 15-minute run), where 64 episodes left an interval 0.2 wide.
+    the final evaluation runs once per candidate path, in rounds of the 8 simulators (8k more
+    arm steps than 64 episodes, under a minute of a 15-minute run), where 64 episodes left an
+    interval 0.2 wide.
     """
     train: dict[str, Any] = {"early_stop_success": 0.98,
                              "reward_scale": horizon_reward_scale(env.edge_horizon)}
