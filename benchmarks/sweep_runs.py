@@ -45,8 +45,12 @@ def run_record(variant: str, seed: int, result: RunResult) -> dict[str, Any]:
 
 def collect(sweep_dir: Path) -> list[dict[str, Any]]:
     """Records of every finished trial of ``sweep_dir``, in the order of its ``trials.csv``."""
+    trials = sweep_dir / "trials.csv"
+    if not trials.is_file():
+        raise SystemExit(f"{trials}: no such file; pass the --out folder of a finished "
+                         f"`autospec sweep`")
     rows = []
-    with open(sweep_dir / "trials.csv", newline="") as f:
+    with open(trials, newline="") as f:
         for trial in csv.DictReader(f):
             if trial["status"] != "done":
                 continue

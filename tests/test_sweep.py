@@ -213,6 +213,9 @@ def test_local_pool_runs_two_trials(tiny: Path, tmp_path: Path) -> None:
         assert r["success_probability"] == result["success_probability"]
         assert r["edges"] == [[e["source"], e["target"], e["success_probability"]]
                               for e in result["edges"]] and len(r["edges"]) >= 1
+    with pytest.raises(SystemExit, match="trials.csv: no such file"):
+        collect_runs([str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.json")])
+    assert not (tmp_path / "x.json").exists()
 
 
 def test_a_killed_worker_is_recorded_and_retried(tiny: Path, tmp_path: Path,
