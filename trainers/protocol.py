@@ -66,7 +66,7 @@ MakeEnv = Callable[[int], EnvBase]
 A factory may carry a ``max_copies`` attribute (see :func:`copies_per_call`)."""
 
 
-def copies_per_call(make_env: MakeEnv | Any, n: int) -> int:
+def copies_per_call(make_env: object, n: int) -> int:
     """How many copies an evaluation of ``n`` episodes builds at once: ``n``, or fewer where
     the factory (or the :class:`~autospec.world.World`) has a ``max_copies`` (worlds whose
     copies are costly simulators, such as PyBullet's, evaluate in rounds of that many)."""
