@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import math
 import os
 import sys
@@ -183,6 +184,50 @@ def _segment_touches_box(p: tuple[float, ...], q: tuple[float, ...], lo: tuple[f
     return leave >= 0.0 and enter <= 1.0
 
 
+class WallTest:
+    """Whether the segment of one physics substep touches the wall (the refusal rule).
+
+    A substep is refused when its segment touches the wall inflated by the margin, or, when it
+    starts inside that margin band (only possible after a start placement), the true wall.
+    """
+
+    def __init__(self, wall: Box, margin: float) -> None:
+        self.true = (tuple(wall.lo), tuple(wall.hi))
+        self.inflated = (tuple(v - margin for v in wall.lo), tuple(v + margin for v in wall.hi))
+        # 1e-9 beyond the inflated box: the slab test's rounding cannot reach that far
+        self._separated = (tuple(v - 1e-9 for v in self.inflated[0]),
+                           tuple(v + 1e-9 for v in self.inflated[1]))
+
+    def touched_by(self, p: tuple[float, ...], q: tuple[float, ...]) -> bool:
+        """Whether the refusal rule refuses the substep from ``p`` to ``q``."""
+        # most substeps lie on one side of the wall along some axis: no slab test needed
+        for a, b, lo, hi in zip(p, q, *self._separated):
+            if (a < lo and b < lo) or (a > hi and b > hi):
+                return False
+        lo, hi = self.inflated
+        if _in_closed_box(p, lo, hi):  # started in the margin band: only the true wall counts
+            lo, hi = self.true
+        return _segment_touches_box(p, q, lo, hi)
+
+
+class _BoundClient:
+    """A ``BulletClient`` whose pybullet functions are bound to the client id once.
+
+    ``BulletClient.__getattr__`` builds a new ``functools.partial`` on every attribute access
+    (~3 us), and one arm step makes ~50 of them (panda-gym's controller included); this keeps
+    each partial after its first use. The calls themselves are unchanged.
+    """
+
+    def __init__(self, client: Any) -> None:
+        self._inner = client
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._inner, name)
+        if isinstance(value, functools.partial) and name != "disconnect":
+            self.__dict__[name] = value
+        return value
+
+
 SIM_STATE_DIM = 18
 """``"sim_state"``: the 9 controlled joints' positions, then their velocities"""
 
@@ -195,7 +240,8 @@ class _PandaCopy:
         self.raw = self.gym_env._env.unwrapped  # panda_gym.envs.core.RobotTaskEnv
         self.sim = self.raw.sim
         self.robot = self.raw.robot
-        self.client = self.sim.physics_client
+        self.client = _BoundClient(self.sim.physics_client)
+        self.sim.physics_client = self.client   # panda-gym's controller calls through it too
         self.body = self.sim._bodies_idx[self.robot.body_name]
         self.joints = [int(j) for j in self.robot.joint_indices]  # 7 arm + 2 finger joints
         self.arm_joints = self.joints[:7]
@@ -207,11 +253,7 @@ class _PandaCopy:
         self.params = params
         self.ws_lo = np.asarray(params.workspace.lo)
         self.ws_hi = np.asarray(params.workspace.hi)
-        if params.wall is not None:
-            m = params.wall_margin
-            self.wall = (tuple(params.wall.lo), tuple(params.wall.hi))
-            self.wall_inflated = (tuple(v - m for v in params.wall.lo),
-                                  tuple(v + m for v in params.wall.hi))
+        self.wall = None if params.wall is None else WallTest(params.wall, params.wall_margin)
 
     # -------------------------------------------------------------- read-outs
     def ee(self) -> tuple[float, float, float]:
@@ -230,12 +272,6 @@ class _PandaCopy:
         return ls[0], ls[6]
 
     # -------------------------------------------------------------- dynamics
-    def _touches_wall(self, p: tuple[float, ...], q: tuple[float, ...]) -> bool:
-        lo, hi = self.wall_inflated
-        if _in_closed_box(p, lo, hi):  # started in the margin band: only the true wall counts
-            lo, hi = self.wall
-        return _segment_touches_box(p, q, lo, hi)
-
     def step(self, action: np.ndarray) -> bool:
         """One env step; returns whether the wall refused it."""
         a = np.clip(action.astype(np.float64), -1.0, 1.0)
@@ -243,7 +279,7 @@ class _PandaCopy:
         ee0_np = np.asarray(ee0)
         target = np.clip(ee0_np + PANDA_STEP_SIZE * a, self.ws_lo, self.ws_hi)
         a = (target - ee0_np) / PANDA_STEP_SIZE
-        if self.params.wall is None:
+        if self.wall is None:
             self.robot.set_action(a)
             self.sim.step()
             return False
@@ -253,7 +289,7 @@ class _PandaCopy:
         for _ in range(self.n_substeps):
             self.client.stepSimulation()
             cur = self._ee_after_physics()
-            if self._touches_wall(prev, cur):
+            if self.wall.touched_by(prev, cur):
                 self._set_joints(self.joints, q0)
                 return True
             prev = cur

@@ -7,10 +7,13 @@ from collections.abc import Iterator
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
 
-from autospec.envs.panda import PandaEnv, PandaParams, make_panda_wall_env, panda_wall_task
+from autospec.envs.panda import (PandaEnv, PandaParams, WallTest, _segment_touches_box,
+                                 make_panda_wall_env, panda_wall_task)
 from autospec.envs.samplers import FixedSampler, RegionSampler
 from autospec.specs import Box, SpecError
 
@@ -244,3 +247,43 @@ def test_an_arm_evaluation_builds_at_most_the_worlds_copies_and_runs_in_rounds()
     assert built == [PYBULLET_COPIES] and res.n == 2 * PYBULLET_COPIES
     assert res.episodes.batch_size == (2 * PYBULLET_COPIES, world.edge_horizon)
     assert torch.unique(res.start_states, dim=0).shape[0] == 2 * PYBULLET_COPIES
+
+
+_COORD = st.floats(-0.2, 0.2, allow_nan=False)
+
+
+@settings(max_examples=400, deadline=None)
+@given(p=st.tuples(_COORD, _COORD, _COORD), q=st.tuples(_COORD, _COORD, _COORD),
+       toward=st.floats(0.0, 1.0))
+def test_the_wall_test_agrees_with_the_slab_rule(p: tuple[float, ...], q: tuple[float, ...],
+                                                 toward: float) -> None:
+    """The separating-axis shortcut gives the slab rule's answer on every segment, also on
+    those that end at or near the wall's faces (``toward`` pulls ``q`` onto the wall)."""
+    wall, margin = Box((-0.1, 0.05, -0.1), (0.08, 0.07, 0.15)), 1e-3
+    face = (0.08 + margin, 0.05 - margin, 0.15)               # a corner of the inflated box
+    q = tuple(b + toward * (f - b) for b, f in zip(q, face))
+    test = WallTest(wall, margin)
+    lo, hi = test.inflated
+    if all(l <= x <= h for x, l, h in zip(p, lo, hi)):
+        lo, hi = test.true
+    assert test.touched_by(p, q) == _segment_touches_box(p, q, lo, hi)
+
+
+def test_the_bound_client_steps_exactly_like_bullet_client() -> None:
+    """Binding pybullet's functions once changes no call: the same actions give the same
+    states as an env that calls through panda-gym's own ``BulletClient``."""
+    bound, plain = (make_panda_wall_env(1, backend="pybullet", seed=3) for _ in range(2))
+    try:
+        copy = plain._copies[0]
+        copy.client = copy.sim.physics_client = copy.client._inner
+        actions = torch.rand(12, 1, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
+        tds = [bound.reset(), plain.reset()]
+        for a in actions:
+            for i, e in enumerate((bound, plain)):
+                tds[i]["action"] = a
+                tds[i] = e.step(tds[i])["next"]
+            assert torch.equal(tds[0]["sim_state"], tds[1]["sim_state"])
+        assert "stepSimulation" in vars(bound._copies[0].client)       # bound once, kept
+    finally:
+        bound.close()
+        plain.close()
