@@ -22,7 +22,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 
-from autospec.envs.edge_task import TargetFeatures
+from autospec.envs.edge_task import TargetFeatures, path_frame_to_world
 from autospec.envs.geodesic import GeodesicField
 from autospec.specs import Region
 
@@ -39,14 +39,19 @@ class Stage:
     target: Region
     features: TargetFeatures
     horizon: int | None = None
+    path_frame: bool = False
+    """the policy's heading is relative to the way to the target (the edge env's
+    ``action_frame = "path"``, :func:`~autospec.envs.edge_task.path_frame_to_world`)"""
 
     @staticmethod
     def of(policy: TensorDictModule, target: Region, state_dim: int,
-           field: GeodesicField | None = None, horizon: int | None = None) -> "Stage":
+           field: GeodesicField | None = None, horizon: int | None = None, *,
+           path_frame: bool = False) -> "Stage":
         if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int)
                                     or horizon < 1):
             raise ValueError(f"Stage.of: horizon must be a positive int or None, got {horizon!r}")
-        return Stage(policy, target, TargetFeatures.of(target, state_dim, field), horizon)
+        return Stage(policy, target, TargetFeatures.of(target, state_dim, field), horizon,
+                     path_frame)
 
 
 def path_horizon(stages: list[Stage]) -> int | None:
@@ -119,7 +124,10 @@ class ComposedPolicy(TensorDictModuleBase):
             feats = s.features(state[rows]).to(obs.dtype)
             sub = TensorDict({"observation": torch.cat((obs[rows], feats), dim=-1)},
                              batch_size=[int(rows.sum())])
-            action[rows] = s.policy(sub)["action"].to(action.dtype)
+            act = s.policy(sub)["action"]
+            if s.path_frame:
+                act = path_frame_to_world(act, feats)
+            action[rows] = act.to(action.dtype)
         tensordict.set("action", action)
         tensordict.set("stage", stage.clone())
         return tensordict
@@ -186,7 +194,8 @@ def evaluate_composed(world, graph, path: tuple[str, ...], policies: dict, origi
         target = graph.target_region((u, v))
         field = edge_geodesic(env, target, graph.edge(u, v).safety, world.edge_reward)
         stages.append(Stage.of(policies[(u, v)], target, world.state_dim, field,
-                               horizon=int(world.edge_horizon)))
+                               horizon=int(world.edge_horizon),
+                               path_frame=world.edge_reward.action_frame == "path"))
     horizon = int(path_horizon(stages))
     env.set_start_sampler(world.initial)
     env.set_seed(draw_seed(generator))

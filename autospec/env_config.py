@@ -227,6 +227,8 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     if env.kind in ("rooms", "gridworld100"):
         reward["shaping"] = "geodesic"
         ppo["gamma"] = horizon_discount(env.edge_horizon)
+    if env.kind == "rooms":
+        reward["action_frame"] = "path"
     if env.kind == "gridworld100":
         train.update(normalize_observations=True, restart_after=0, give_up_after=0)
         search["warm_start"] = True

@@ -63,12 +63,16 @@ __all__ = [
     "finite_bounds",
     "make_edge_env",
     "num_target_features",
+    "path_frame_to_world",
     "target_anchor",
     "target_features",
 ]
 
 SHAPINGS = ("distance", "progress", "geodesic")
 """the reward shapings of :class:`EdgeReward`"""
+
+ACTION_FRAMES = ("world", "path")
+"""the frames an edge policy's heading may be given in (:attr:`EdgeReward.action_frame`)"""
 
 DEFAULT_SCALE = 100.0
 """Robustness scale used when the base env's state spec is unbounded."""
@@ -102,6 +106,20 @@ def target_features(state: torch.Tensor, target_anchor: torch.Tensor) -> torch.T
         return torch.cat((torch.atan2(offset[..., 1:2], offset[..., 0:1]), dist), dim=-1)
     direction = offset / dist.clamp_min(1e-12)
     return torch.cat((direction, dist), dim=-1)
+
+
+def path_frame_to_world(action: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+    """A heading action ``(v, theta)`` ``[..., 2]`` given in the path frame, in the world's:
+    ``theta + angle / pi``, ``angle`` the first of the 2-D target ``features`` ``[..., 2]``.
+
+    In the world's frame the zero action heads along +x, and the heading -x lies at theta =
+    +-1, which a TanhNormal policy reaches only saturated: edges whose way leads along -x past
+    an obstacle learned far worse than their mirror images (``docs/results.md``). In the path
+    frame theta = 0 follows the way to the target, whatever its direction. The world wraps
+    the heading round (theta lands in [-2, 2]).
+    """
+    heading = action[..., 1] + features[..., 0].to(action.dtype) * (1.0 / math.pi)
+    return torch.stack((action[..., 0], heading), dim=-1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,6 +197,10 @@ class EdgeReward(ConfigBase):
     """Steps closer than this to a wall or the safe set's edge count up to 4x their length in
     the "geodesic" distance (`GeodesicField`'s ``clearance``): paths keep off corners and
     slivers."""
+    action_frame: str = setting("world", choices=ACTION_FRAMES)
+    """the frame of the policy's heading in worlds whose action is one (rooms): "world" (the
+    world's own: theta = 0 heads along +x) or "path" (theta = 0 heads along the observed
+    angle feature, the first stretch of the way to the target; see `path_frame_to_world`)."""
 
 
 def finite_bounds(spec: TensorSpec | None, *, per_copy: bool = False
@@ -222,7 +244,8 @@ class EdgeTaskTransform(Transform):
 
     def __init__(self, target: Region, safety: Region, state_dim: int, *, scale: float,
                  success_bonus: float, violation_penalty: float,
-                 shaping: str = "distance", geodesic: GeodesicField | None = None) -> None:
+                 shaping: str = "distance", geodesic: GeodesicField | None = None,
+                 path_frame: bool = False) -> None:
         super().__init__(in_keys=["state", "observation"],
                          out_keys=["observation", "reward", "success", "violated"])
         target.check_state_dim(state_dim, where="edge target")
@@ -240,6 +263,10 @@ class EdgeTaskTransform(Transform):
         self.geodesic = geodesic
         self.features = TargetFeatures.of(target, state_dim, geodesic)
         self.num_features = num_target_features(state_dim)
+        if path_frame and state_dim != 2:
+            raise ValueError("EdgeTaskTransform: the path frame needs 2-D target features "
+                             "(angle, distance)")
+        self.path_frame = path_frame
         self.distance_bound = max(self.scale, geodesic.max_distance if geodesic else 0.0)
         """a bound of the distance feature, for the observation spec (features past it are
         not clipped: straight distances stay within the world's diameter)"""
@@ -248,6 +275,14 @@ class EdgeTaskTransform(Transform):
         obs = td.get("observation")
         feats = self.features(td.get("state")).to(obs.dtype)
         td.set("observation", torch.cat((obs, feats), dim=-1))
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The policy's path-frame action in the world's frame, for the base env (the step's
+        input is a shallow copy, so the collected ``"action"`` stays the policy's own)."""
+        if self.path_frame:
+            feats = tensordict.get("observation")[..., -self.num_features:]
+            tensordict.set("action", path_frame_to_world(tensordict.get("action"), feats))
+        return tensordict
 
     def _reset(self, tensordict: TensorDictBase,
                tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -389,9 +424,14 @@ def make_edge_env(base_env: EnvBase, target: Region, safety: Region = EVERYTHING
     if field is not None:
         scale = reward.scale or max(scale, field.max_distance)
     penalty = float(horizon) if reward.violation_penalty is None else reward.violation_penalty
+    path_frame = reward.action_frame == "path"
+    if path_frame and not getattr(base_env, "heading_action", False):
+        raise ValueError(f"make_edge_env: action_frame='path' needs a world whose action is a "
+                         f"heading (rooms); {type(base_env).__name__}'s is not — use "
+                         f"action_frame='world'")
     task = EdgeTaskTransform(target, safety, state_dim, scale=scale,
                              success_bonus=reward.success_bonus, violation_penalty=penalty,
-                             shaping=reward.shaping, geodesic=field)
+                             shaping=reward.shaping, geodesic=field, path_frame=path_frame)
     return TransformedEnv(base_env, Compose(task, StepCounter(max_steps=horizon)))
 
 

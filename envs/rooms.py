@@ -287,6 +287,10 @@ class RoomsEnv(StartSamplerSlot, EnvBase):
 
     state_dim: int = 2
     """Dimension of ``"state"``: the position ``(x, y)``."""
+    heading_action: bool = True
+    """The action is ``(v, theta)`` with the heading ``pi * theta``, wrapped round outside
+    ``[-1, 1]``: an edge task may take theta relative to the way to its target
+    (``EdgeReward.action_frame = "path"``)."""
 
     def __init__(self, layout: RoomsLayout = NINE_ROOMS, num_envs: int = 1, *,
                  start_sampler: StartSampler | None = None, seed: int = 0,
