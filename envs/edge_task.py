@@ -15,6 +15,10 @@ Keys of each step's ``"next"``:
   region was left;
 * ``"terminated"`` — OR-ed with ``success | violated``; ``"truncated"`` after ``horizon`` steps.
 
+The ``"action"`` goes to the base env as it is, or, with ``EdgeReward.action_frame = "path"``
+(the rooms worlds' default), with its heading turned by the observed angle feature
+(:func:`path_frame_to_world`): heading 0 then follows the way to the target.
+
 Reward (:class:`EdgeReward`), evaluated on the state ``s'`` after each step (``s`` before it),
 with ``phi(s) = clamp(rho_target(s), -scale, scale) / scale`` in ``[-1, 1]``::
 

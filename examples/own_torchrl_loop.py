@@ -27,10 +27,14 @@ from autospec.trainers import evaluate
 
 
 def train_edge(scenario: str = "default", edge: str = "start->MID1", *, frames: int = 20_480,
-               num_envs: int = 64, steps_per_batch: int = 16, lr: float = 3e-3,
+               num_envs: int = 64, steps_per_batch: int = 16, lr: float = 1e-3,
                seed: int = 0) -> dict:
     """PPO on one edge; returns the success rate of each batch's finished episodes, the
-    losses of each batch and the final (deterministic) success probability."""
+    losses of each batch and the final (deterministic) success probability.
+
+    ``lr = 1e-3``: at 3e-3 this PPO learned the edge and then lost it again on two seeds of
+    three (the rooms policy's heading is relative to the way to the target, where one
+    heading serves everywhere and large steps overshoot it)."""
     torch.manual_seed(seed)
     torch.set_num_threads(1)                      # small networks: one thread is the fastest
     scenario = autospec.load_scenario(scenario)

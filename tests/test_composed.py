@@ -169,3 +169,24 @@ def test_the_composed_policy_scores_the_path_estimate_on_the_point3d_twin_of_pan
     assert both == round(res["success_probability"] * k)
     p1 = edges[0]["success_probability"]
     assert wilson_interval(first, k)[0] - 0.03 <= p1 <= wilson_interval(first, k)[1] + 0.03
+
+
+def test_a_path_frame_stage_acts_as_its_edge_env_does():
+    """A stage whose edge learned in the path frame turns its policy's heading by the same
+    angle feature as the edge env: one stage walks the edge env's trajectories."""
+    from autospec.envs.edge_task import EdgeReward, make_edge_env
+    from autospec.envs.layouts import NINE_ROOMS, room_box, room_centre
+    from autospec.envs.rooms import RoomsEnv
+
+    target, start = room_centre(1, 0), FixedSampler(torch.tensor([2.5, 5.5]))
+    along = _constant([1.0, 0.0])                  # full speed along the way to the target
+    edge = make_edge_env(RoomsEnv(NINE_ROOMS, 2, seed=0), target, start_sampler=start,
+                         horizon=15, reward=EdgeReward(action_frame="path"))
+    with torch.no_grad():
+        expected = edge.rollout(8, along, break_when_any_done=False)["next", "state"]
+    base = RoomsEnv(NINE_ROOMS, 2, seed=0, start_sampler=start)
+    policy = ComposedPolicy([Stage.of(along, target, 2, horizon=15, path_frame=True)], 2)
+    policy.reset()
+    with torch.no_grad():
+        got = base.rollout(8, policy, break_when_any_done=False)["next", "state"]
+    assert torch.equal(got, expected) and bool(room_box(1, 0).contains(got[:, -1]).all())

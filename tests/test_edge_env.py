@@ -108,13 +108,12 @@ def test_a_scenario_by_name_and_the_cpu_device(demo):
 
 
 def _follow_policy():
-    """Full speed along the task features' angle (the straight line to the target)."""
-    import math
-
+    """Full speed along the way to the target: heading 0 in the path frame of rooms edges."""
     from tensordict.nn import TensorDictModule
 
     return TensorDictModule(
-        lambda obs: torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi), -1),
+        lambda obs: torch.stack((torch.ones_like(obs[..., -2]), torch.zeros_like(obs[..., -2])),
+                                -1),
         in_keys=["observation"], out_keys=["action"])
 
 

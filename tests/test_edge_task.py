@@ -222,3 +222,48 @@ def test_batched_evaluation_rollout_keeps_going_after_done():
     assert not succ[~in_door, :20].any()
     ends = out["next", "done"][..., 0].sum(1)
     assert (ends >= 3).all()                 # several episodes per row of the rollout
+
+
+class _Heading(torch.nn.Module):
+    """Full speed; heading ``turn`` in the path frame, or along the angle feature plus
+    ``turn`` in the world's frame."""
+
+    def __init__(self, world_frame: bool, turn: float) -> None:
+        super().__init__()
+        self.world_frame, self.turn = world_frame, turn
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        heading = torch.full_like(obs[..., -2], self.turn)
+        if self.world_frame:
+            heading = heading + obs[..., -2] * (1.0 / math.pi)
+        return torch.stack((torch.ones_like(heading), heading), -1)
+
+
+@pytest.mark.parametrize("shaping", ["distance", "geodesic"])
+def test_the_path_frame_is_the_world_frame_turned_by_the_angle_feature(shaping):
+    """A path-frame policy and its world-frame twin walk the same trajectories, and the
+    collected actions stay the policy's own (what PPO's log-probabilities are taken of)."""
+    from tensordict.nn import TensorDictModule
+
+    rollouts = []
+    for frame in ("path", "world"):
+        env = edge_env(16, target=R10, start=RegionSampler(room_box(0, 0), 2), horizon=15,
+                       reward=EdgeReward(shaping=shaping, action_frame=frame))
+        env.set_seed(3)
+        policy = TensorDictModule(_Heading(frame == "world", 0.0), in_keys=["observation"],
+                                  out_keys=["action"])
+        rollouts.append(env.rollout(15, policy, break_when_any_done=False))
+    path, world = rollouts
+    assert torch.equal(path["next", "state"], world["next", "state"])
+    assert bool((path["action"][..., 1] == 0.0).all())
+    assert not bool((world["action"][..., 1] == 0.0).all())
+    assert bool(path["next", "success"].any())
+
+
+def test_the_path_frame_needs_a_heading_world():
+    from autospec.envs.point3d import Point3DEnv
+
+    with pytest.raises(ValueError, match="action_frame='path' needs a world whose action is a "
+                                         "heading"):
+        make_edge_env(Point3DEnv(2), Box((0.0, 0.0, 0.0), (0.1, 0.1, 0.1)),
+                      reward=EdgeReward(action_frame="path"))

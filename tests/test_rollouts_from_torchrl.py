@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 
 import pytest
 import torch
@@ -29,12 +28,13 @@ def demo():
 
 
 def _wobbly_policy():
-    """Along the task features' angle at full speed, turned away from it wherever ``x < 4``
+    """Along the way to the target at full speed (the rooms edges' path frame), turned away from it wherever ``x < 4``
     (heading to MID1, ``x`` hardly changes): episodes that start there run into the wall,
     the others reach MID1 — both outcomes, for the operators."""
     def act(obs: torch.Tensor) -> torch.Tensor:
         turn = torch.where(obs[..., 0] < 4.0, 0.35, 0.0)
-        return torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi + turn), -1)
+        return torch.stack((torch.ones_like(obs[..., -2]), torch.zeros_like(obs[..., -2]) + turn),
+                           -1)                  # heading 0: along the way (the path frame)
     return TensorDictModule(act, in_keys=["observation"], out_keys=["action"])
 
 

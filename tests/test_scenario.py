@@ -48,17 +48,18 @@ def test_reward_table_reaches_every_edge_task():
     from autospec.trainers import PPOLearner
 
     plain = parse_scenario(GOOD, "good.toml")
-    rooms = EdgeReward(shaping="geodesic")                  # the rooms worlds' default
+    rooms = EdgeReward(shaping="geodesic", action_frame="path")   # the rooms worlds' default
     assert plain.reward == rooms and plain.world().edge_reward == rooms
     sc = parse_scenario(GOOD.replace("[train]", "[reward]\nviolation_penalty = 7\n"
                                                 "shaping = \"progress\"\n[train]"))
     world = sc.world()
-    assert world.edge_reward == EdgeReward(violation_penalty=7.0, shaping="progress")
+    assert world.edge_reward == EdgeReward(violation_penalty=7.0, shaping="progress",
+                                           action_frame="path")
     S, G = sc.regions["S"], sc.regions["G"]
     task = EdgeTask(RegionSampler(S.region, 2), G, sc.regions["SAFE"], 20, world.edge_reward)
     env = task.env_factory(world)(4)
     (transform,) = [t for t in env.transform if isinstance(t, EdgeTaskTransform)]
-    assert transform.violation_penalty == 7.0 and transform.progress
+    assert transform.violation_penalty == 7.0 and transform.progress and transform.path_frame
     geo = parse_scenario(GOOD.replace("[train]", "[reward]\nshaping = \"geodesic\"\n"
                                                  "geodesic_cell = 0.5\n[train]")).world()
     geo_env = EdgeTask(task.start, G, sc.regions["SAFE"], 20, geo.edge_reward).env_factory(geo)(2)

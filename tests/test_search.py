@@ -94,14 +94,14 @@ class FollowLearner:
     geodesic shaping that is the way round the walls, so rooms edges reach p = 1.000)."""
 
     def build_policy(self, obs_dim: int, action_dim: int):
-        import math
 
         import torch
         from tensordict.nn import TensorDictModule
 
         class Follow(torch.nn.Module):
             def forward(self, obs: torch.Tensor) -> torch.Tensor:
-                return torch.stack((torch.ones_like(obs[..., -2]), obs[..., -2] / math.pi), -1)
+                return torch.stack((torch.ones_like(obs[..., -2]),          # path frame:
+                                    torch.zeros_like(obs[..., -2])), -1)    # along the way
         return TensorDictModule(Follow(), in_keys=["observation"], out_keys=["action"])
 
     trained = 0
@@ -153,8 +153,6 @@ class TaggedLearner(FollowLearner):
         self.half, self.fails_after, self.part, self.trained = half, fails_after, part, 0
 
     def build_policy(self, obs_dim: int, action_dim: int, mode: str = "follow", tag: int = 0):
-        import math
-
         import torch
         from tensordict.nn import TensorDictModule
 
@@ -173,7 +171,7 @@ class TaggedLearner(FollowLearner):
                     go = ((obs[..., axis] > lo) & (obs[..., axis] < hi)).float()
                 elif int(self.mode) == 2:
                     go = torch.zeros_like(go)
-                return torch.stack((2 * go - 1, obs[..., -2] / math.pi), -1)
+                return torch.stack((2 * go - 1, torch.zeros_like(go)), -1)   # along the way
         return TensorDictModule(Scripted(), in_keys=["observation"], out_keys=["action"])
 
     def train(self, make_env, budget, generator, init=None):
