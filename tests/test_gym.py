@@ -37,9 +37,8 @@ def test_an_edge_task_steps_to_success_under_gymnasium():
     obs, info = env.reset(seed=0)
     assert obs.shape == (4,) and set(info) == {"state", "success", "violated"}
     total, done = 0.0, False
-    while not done:                          # the task features' angle at full speed
-        obs, reward, terminated, truncated, info = env.step(
-            np.array([1.0, obs[2] / np.pi], np.float32))
+    while not done:                 # full speed along the way (the rooms edges' path frame)
+        obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
         total += reward
         done = terminated or truncated
     assert terminated and info["success"] and not info["violated"]
