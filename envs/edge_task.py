@@ -116,11 +116,10 @@ def path_frame_to_world(action: torch.Tensor, features: torch.Tensor) -> torch.T
     """A heading action ``(v, theta)`` ``[..., 2]`` given in the path frame, in the world's:
     ``theta + angle / pi``, ``angle`` the first of the 2-D target ``features`` ``[..., 2]``.
 
-    In the world's frame the zero action heads along +x, and the heading -x lies at theta =
-    +-1, which a TanhNormal policy reaches only saturated: edges whose way leads along -x past
-    an obstacle learned far worse than their mirror images (``docs/results.md``). In the path
-    frame theta = 0 follows the way to the target, whatever its direction. The world wraps
-    the heading round (theta lands in [-2, 2]).
+    In the world's frame the zero action, near which an untrained policy starts, heads along
+    +x: edges whose way leads along -x past an obstacle learned far worse than their mirror
+    images (``docs/results.md``). In the path frame theta = 0 follows the way to the target,
+    whatever its direction. The world wraps the heading round (theta lands in [-2, 2]).
     """
     heading = action[..., 1] + features[..., 0].to(action.dtype) * (1.0 / math.pi)
     return torch.stack((action[..., 0], heading), dim=-1)
