@@ -209,12 +209,15 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     one or two edges could end below 0.98 on 500 fresh episodes), and rewards are
     scaled by the edge horizon (:func:`horizon_reward_scale`). Rooms-like worlds shape the
     reward by the geodesic distance (the straight line points at walls), and PPO discounts by
-    the edge horizon (:func:`horizon_discount`). gridworld100's long
-    maze edges: normalised observations, no restarts and no giving up (a first success can
-    take 250k frames), and each edge starts from the policy that led to its source. The
+    the edge horizon (:func:`horizon_discount`); their policies steer relative to the way to
+    the target (``action_frame = "path"``). gridworld100's long maze
+    edges: normalised observations, no restarts and no giving up (a first success can take 250k
+    frames), and each edge starts from the policy that led to its source. The
     PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
-    copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
-    that stop at 95% (98% of 64 would allow a single failure), and 512 end-to-end episodes:
+    copies, see ``World.max_copies``), 64-episode early-stop checks that stop at 95% (98% of 64
+    would allow a single failure), 256 evaluation episodes (the refinement compares candidates
+    that 64 episodes could not tell apart; 256 cost about 2 s of arm steps an edge), and 512
+    end-to-end episodes:
     the final evaluation runs once per candidate path, in rounds of the 8 simulators (8k more
     arm steps than 64 episodes, under a minute of a 15-minute run), where 64 episodes left an
     interval 0.2 wide.
@@ -227,7 +230,6 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     if env.kind in ("rooms", "gridworld100"):
         reward["shaping"] = "geodesic"
         ppo["gamma"] = horizon_discount(env.edge_horizon)
-    if env.kind == "rooms":
         reward["action_frame"] = "path"
     if env.kind == "gridworld100":
         train.update(normalize_observations=True, restart_after=0, give_up_after=0)
@@ -235,7 +237,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     if env.kind == "panda":
         train.update(num_envs=PYBULLET_COPIES, frames_per_batch=1024, minibatch_size=256,
                      early_stop_check=64, early_stop_success=0.95)
-        search.update(eval_episodes=64, final_episodes=512)
+        search.update(eval_episodes=256, final_episodes=512)
     return WorldDefaults("ppo", train, ppo, reward, search)
 
 

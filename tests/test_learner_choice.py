@@ -106,11 +106,12 @@ def test_each_world_gives_its_defaults_and_the_file_overrides_them():
     assert parse_scenario(TINY_NO_TRAIN + "[train]\ngamma = 0.9\n").train.gamma == 0.9
     maze = load_scenario("gridworld100", seed=1)
     assert maze.search.warm_start and maze.train.normalize_observations
+    assert maze.reward.action_frame == rooms.reward.action_frame == "path"
     assert (maze.train.restart_after, maze.train.give_up_after) == (0, 0)
     assert maze.train.reward_scale == horizon_reward_scale(150) == 0.04
     panda = parse_scenario(ARM.format(kind="panda", horizon=3))
     assert (panda.train.num_envs, panda.train.minibatch_size, panda.search.eval_episodes) == \
-        (8, 256, 64)
+        (8, 256, 256)
     point = parse_scenario(ARM.format(kind="point3d", horizon=3))
     assert point.train.num_envs == PPOConfig().num_envs and point.search.eval_episodes == 500
     assert panda.train.gamma == point.train.gamma == PPOConfig().gamma   # not rooms-like
