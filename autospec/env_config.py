@@ -214,10 +214,10 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     edges: normalised observations, no restarts and no giving up (a first success can take 250k
     frames), and each edge starts from the policy that led to its source. The
     PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
-    copies, see ``World.max_copies``), 64-episode early-stop checks that stop at 95% (98% of 64
-    would allow a single failure), 256 evaluation episodes (the refinement compares candidates
-    that 64 episodes could not tell apart; 256 cost about 2 s of arm steps an edge), and 512
-    end-to-end episodes:
+    copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
+    that stop at 95% (98% of 64 would allow a single failure; 256 evaluation episodes were
+    measured and scored no better over seeds 0–4, ``docs/results.md``), and 512 end-to-end
+    episodes:
     the final evaluation runs once per candidate path, in rounds of the 8 simulators (8k more
     arm steps than 64 episodes, under a minute of a 15-minute run), where 64 episodes left an
     interval 0.2 wide.
@@ -237,7 +237,7 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     if env.kind == "panda":
         train.update(num_envs=PYBULLET_COPIES, frames_per_batch=1024, minibatch_size=256,
                      early_stop_check=64, early_stop_success=0.95)
-        search.update(eval_episodes=256, final_episodes=512)
+        search.update(eval_episodes=64, final_episodes=512)
     return WorldDefaults("ppo", train, ppo, reward, search)
 
 

@@ -111,7 +111,7 @@ def test_each_world_gives_its_defaults_and_the_file_overrides_them():
     assert maze.train.reward_scale == horizon_reward_scale(150) == 0.04
     panda = parse_scenario(ARM.format(kind="panda", horizon=3))
     assert (panda.train.num_envs, panda.train.minibatch_size, panda.search.eval_episodes) == \
-        (8, 256, 256)
+        (8, 256, 64)
     point = parse_scenario(ARM.format(kind="point3d", horizon=3))
     assert point.train.num_envs == PPOConfig().num_envs and point.search.eval_episodes == 500
     assert panda.train.gamma == point.train.gamma == PPOConfig().gamma   # not rooms-like
