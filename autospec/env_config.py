@@ -210,16 +210,15 @@ def world_defaults(env: EnvConfig) -> WorldDefaults:
     scaled by the edge horizon (:func:`horizon_reward_scale`). Rooms-like worlds shape the
     reward by the geodesic distance (the straight line points at walls), and PPO discounts by
     the edge horizon (:func:`horizon_discount`); their policies steer relative to the way to
-    the target (``action_frame = "path"``). gridworld100's long maze
-    edges: normalised observations, no restarts and no giving up (a first success can take 250k
-    frames), and each edge starts from the policy that led to its source. The
-    PyBullet arm: 8 env copies (one simulator, ~90 MB, each; evaluations run in rounds of 8
-    copies, see ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks
-    that stop at 95% (98% of 64 would allow a single failure; 256 evaluation episodes were
-    measured and scored no better over seeds 0–4, ``docs/results.md``), and 512 end-to-end
-    episodes:
-    the final evaluation runs once per candidate path, in rounds of the 8 simulators (8k more
-    arm steps than 64 episodes, under a minute of a 15-minute run), where 64 episodes left an
+    the target (``action_frame = "path"``). gridworld100's long maze edges: normalised
+    observations, no restarts and no giving up (a first success can take 250k frames), and
+    each edge starts from the policy that led to its source. The PyBullet arm: 8 env copies
+    (one simulator, ~90 MB, each; evaluations run in rounds of 8 copies, see
+    ``World.max_copies``), 64 evaluation episodes and 64-episode early-stop checks that stop
+    at 95% (98% of 64 would allow a single failure; 256 evaluation episodes were measured and
+    scored no better over seeds 0–4, ``docs/results.md``), and 512 end-to-end episodes: the
+    final evaluation runs once per candidate path, in rounds of the 8 simulators (8k more arm
+    steps than 64 episodes, under a minute of a 15-minute run), where 64 episodes left an
     interval 0.2 wide.
     """
     train: dict[str, Any] = {"early_stop_success": 0.98,
