@@ -21,6 +21,12 @@ unchanged edge free (one edge task, one outcome: a warm start is not part of its
 the last pass ran on a refined graph, DiRL's pass on the original graph is finished too
 (``keep_dirl_path``; its learned edges are free) and both paths are offered as candidates, so
 the answer judged end to end is never below DiRL's. ``refine=False`` is exactly DiRL.
+
+By default (``dirl_first``) DiRL's pass comes first, and the refining passes follow only when
+its path's estimate is below ``threshold`` (or it finds none): a failing edge is not refined
+while an unrefined path already does the task. The refining passes learn nothing DiRL's pass
+learned again, and DiRL's pass learns no edge the refining passes' ``keep_dirl_path`` pass
+would not, so on a task DiRL cannot do this order costs nothing.
 """
 
 from __future__ import annotations
@@ -83,6 +89,11 @@ class SearchConfig(ConfigBase):
     """with refinement: after the last pass on a refined graph, also finish DiRL's pass on the
     original graph (learned edges are reused) and offer its path too, so that the answer,
     judged end to end, is never below DiRL's"""
+    dirl_first: bool = True
+    """with refinement: run DiRL's pass on the original graph first, and refine only when its
+    path's estimate (the product of its edges' success probabilities) is below ``threshold``
+    or it finds no path; the refining passes then reuse its edges. Off: refine each edge
+    below ``threshold`` as soon as it is learned, even where an unrefined path would do"""
 
     RENAMED: ClassVar[dict[str, str]] = {"avoid_k": "[search.refinement].k",
                                          "hull_margin": "[search.refinement].margin"}
@@ -505,6 +516,19 @@ class Search:
         graph = self.original
         passes = 0
         self.candidates = []
+        dirl = None
+        if self.config.refine and self.config.dirl_first:
+            self.log("DiRL's pass on the original graph first: refinement only if it falls short")
+            dirl = self.dijkstra(self.original, refine=False)
+            estimate = path_estimate(dirl.path, dirl.outcomes)
+            if dirl.path is not None and estimate >= self.config.threshold:
+                self.log(f"DiRL's path {' -> '.join(dirl.path)} is estimated at {estimate:.3f} "
+                         f">= {self.config.threshold}: no refinement needed")
+                self.candidates.append(dirl)
+                return dirl
+            self.log("DiRL's pass found no path" if dirl.path is None else
+                     f"DiRL's path is estimated at {estimate:.3f} < {self.config.threshold}: "
+                     f"refining")
         while True:
             passes += 1
             self.log(f"search pass {passes}: {len(graph.vertices)} vertices, "
@@ -516,8 +540,9 @@ class Search:
                 break
             graph = result.restart_with
         if self.config.refine and self.config.keep_dirl_path and graph is not self.original:
-            self.log("DiRL's pass on the original graph (learned edges are reused)")
-            dirl = self.dijkstra(self.original, refine=False)
+            if dirl is None:
+                self.log("DiRL's pass on the original graph (learned edges are reused)")
+                dirl = self.dijkstra(self.original, refine=False)
             if dirl.path is not None:
                 self.candidates.append(dirl)
         if not self.candidates:

@@ -192,9 +192,10 @@ def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
     """start -> B succeeds from half its starts; ReachRefine's tightened B' is learned and
     accepted, but the refined pass relearns B' -> C badly and, its one refinement spent, finds
     no path. DiRL's path start -> B -> C (about 0.5) is still the answer, judged end to end."""
-    sc = parse_scenario(TINY.replace("FORMULA", "achieve B; achieve C")
-                        .replace("refine = false",
-                                 "refine = true\nwarm_start = true\nmax_refinements = 1")
+    sc = parse_scenario(TINY.replace("FORMULA", "achieve B; achieve C")   # scripted in the
+                        .replace("refine = false",                        # eager order
+                                 "refine = true\nwarm_start = true\nmax_refinements = 1"
+                                 "\ndirl_first = false")
                         + '\n[reward]\nshaping = "geodesic"\n', "t.toml")
     learner = TaggedLearner(sc.graph.vertex("B").region, fails_after=2)
     res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
@@ -207,19 +208,30 @@ def test_a_later_worse_pass_does_not_discard_the_earlier_better_path(tmp_path):
     assert 0.3 <= res["success_probability"] <= 0.7
 
 
-def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_region(tmp_path):
-    """start -> M arrives at M's near side (x about 9.5), where M -> C never succeeds, so
-    PastRefine (the only operator here: the scripted policy would follow any tightened target)
-    declines on the arrivals' rollouts. Learned again from all of M, M -> C succeeds from the
-    far part (x > 11.5): PastRefine splits M there, and the refined path succeeds end to end."""
+def past_split_scenario(dirl_first: bool = True):
+    """start -> M arrives at M's near side (x about 9.5), where M -> C never succeeds; from
+    M's far part (x > 11.5) the scripted learner of :func:`past_split_learner` completes it."""
     text = (TINY.replace("FORMULA", "achieve M; achieve C")
-            .replace("refine = false", 'refine = true\noperators = ["past"]')
+            .replace("refine = false", f'refine = true\noperators = ["past"]\n'
+                                       f'dirl_first = {str(dirl_first).lower()}')
             .replace("C = { centre = [1, 1] }",
                      "C = { centre = [1, 1] }\nM = { box = [[9.5, 0.5], [15, 7.5]] }")
             + '\n[reward]\nshaping = "geodesic"\n')
-    sc = parse_scenario(text, "t.toml")
-    learner = TaggedLearner(sc.graph.vertex("C").region, part=(0, 11.5, float("inf")))
-    res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=learner, log=lambda s: None).result
+    return parse_scenario(text, "t.toml")
+
+
+def past_split_learner(sc) -> "TaggedLearner":
+    return TaggedLearner(sc.graph.vertex("C").region, part=(0, 11.5, float("inf")))
+
+
+def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_region(tmp_path):
+    """PastRefine (the only operator here: the scripted policy would follow any tightened
+    target) declines on the arrivals' rollouts of M -> C. Learned again from all of M, M -> C
+    succeeds from the far part: PastRefine splits M there, and the refined path succeeds end
+    to end."""
+    sc = past_split_scenario()
+    res = run_scenario(sc, seed=0, out_dir=tmp_path, learner=past_split_learner(sc),
+                       log=lambda s: None).result
     status = {(e["source"], e["target"], e["status"]) for e in res["edges"]}
     assert ("M", "C", "bad") in status and ("M", "C", "evidence") in status
     evidence = [e for e in res["edges"] if e["status"] == "evidence"][0]
@@ -228,6 +240,37 @@ def test_an_edge_no_arrival_completes_is_refined_from_rollouts_over_its_source_r
     assert past and past[0]["accepted"]
     assert past[0]["evidence"]["rollouts_from"] == "uniform over M"
     assert res["success_probability"] >= 0.9 and res["soundness"]["ok"]
+
+
+def test_dirl_first_changes_nothing_where_dirl_falls_short(tmp_path):
+    """DiRL's path start -> M -> C has p = 0, so the refining passes follow, on DiRL's
+    edges: the same edges, refinements, path and success as refining as soon as M -> C fails."""
+    runs = {}
+    for first in (True, False):
+        sc = past_split_scenario(dirl_first=first)
+        runs[first] = run_scenario(sc, seed=0, out_dir=tmp_path / str(first),
+                                   learner=past_split_learner(sc), log=lambda s: None).result
+    lazy, eager = runs[True], runs[False]
+    assert [r["accepted"] for r in lazy["refinements"]] == \
+        [r["accepted"] for r in eager["refinements"]] and any(r["accepted"] for r in
+                                                             lazy["refinements"])
+    assert sorted(e["key"] for e in lazy["edges"]) == sorted(e["key"] for e in eager["edges"])
+    assert lazy["env_steps"] == eager["env_steps"]
+    assert lazy["path"] == eager["path"] and lazy["candidates"] == eager["candidates"]
+    assert lazy["success_probability"] == eager["success_probability"] >= 0.9
+
+
+@pytest.mark.parametrize("dirl_first", [True, False])
+def test_dirl_first_refines_no_edge_while_an_unrefined_path_does_the_task(tmp_path, dirl_first):
+    """start -> A is walled in (p = 0) and start -> B succeeds: DiRL's path already does the
+    task, so with ``dirl_first`` (the default) no operator is tried on start -> A."""
+    text = TINY.replace("FORMULA", "achieve A or achieve B").replace(
+        "refine = false", f"refine = true\ndirl_first = {str(dirl_first).lower()}")
+    res = run_scenario(parse_scenario(text, "t.toml"), seed=0, out_dir=tmp_path,
+                       learner=FollowLearner(), log=lambda s: None).result
+    assert res["path"] == ["start", "B"] and res["success_probability"] == 1.0
+    tried = {tuple(r["edge"]) for r in res["refinements"]}
+    assert tried == (set() if dirl_first else {("start", "A")})
 
 
 def test_an_exact_tie_pops_the_final_vertex_first(tmp_path):

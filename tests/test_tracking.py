@@ -115,8 +115,8 @@ def test_a_wandb_run_logs_edges_refinements_live_and_figures(tmp_path, offline_w
     logged = [r for r in run.history if "refine/attempt" in r]
     assert [r["refine/attempt"]["nrows"] for r in logged] == \
         list(range(1, len(result["refinements"]) + 1))   # live: one more row each time
-    final_step = next(r["env_step"] for r in run.history if "final/success_probability" in r)
-    assert logged[0]["env_step"] < final_step       # logged during the search, not after it
+    final_row = next(i for i, r in enumerate(run.history) if "final/success_probability" in r)
+    assert run.history.index(logged[-1]) < final_row   # logged as decided, before the end
     table = run.table("refine/attempt")
     assert table["columns"] == list(ATTEMPT_COLUMNS)
     rows = [dict(zip(table["columns"], row)) for row in table["data"]]
