@@ -71,7 +71,8 @@ def operator_account(result: dict[str, Any]) -> dict[str, dict[str, int]]:
     return dict(account)
 
 
-def _pm(xs: list[float], fmt: str = ".3f") -> str:
+def mean_sd(xs: list[float], fmt: str = ".3f") -> str:
+    """``mean ± std`` of ``xs`` (population std; ``-`` when empty)."""
     if not xs:
         return "-"
     sd = statistics.pstdev(xs) if len(xs) > 1 else 0.0
@@ -114,9 +115,9 @@ def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
     lines = ["# Generated suite", "", note, "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, rs in groups:
-        cells = [name, str(len(rs)), _pm([r["oracle_bound"] for r in rs])]
+        cells = [name, str(len(rs)), mean_sd([r["oracle_bound"] for r in rs])]
         for key, fmt in (("success", ".3f"), ("env_steps", ".0f"), ("wall_s", ".0f")):
-            cells += [_pm([r[f"{v}_{key}"] for r in rs if f"{v}_{key}" in r], fmt)
+            cells += [mean_sd([r[f"{v}_{key}"] for r in rs if f"{v}_{key}" in r], fmt)
                       for v in variants]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
