@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Mapping
 
 from autospec.envs.edge_task import EdgeReward
 from autospec.envs.layouts import LAYOUTS
-from autospec.envs.samplers import RegionSampler
+from autospec.envs.samplers import RegionSampler, free_part
 from autospec.settings import ConfigBase, ConfigError, setting
 from autospec.specs import Box, Named, SpecError
 from autospec.world import World
@@ -327,7 +327,8 @@ def build_world(env: EnvConfig, regions: Mapping[str, Named], reward: EdgeReward
         layout = layout_for(env, source, seed)
         if env.kind == "gridworld100":
             regions = {**base_regions(env, seed), **regions}
-        initial = RegionSampler(regions[start_name].region, 2)
+        # a start region over several rooms covers walls, where no episode may begin
+        initial = RegionSampler(free_part(regions[start_name].region, layout.free_boxes()), 2)
         noise = env.action_noise
 
         def make_rooms(n: int) -> Any:

@@ -334,3 +334,25 @@ def test_the_arm_world_draws_one_box_per_region_in_3d():
     boxes = [c for c in ax.collections if isinstance(c, Line3DCollection)]
     assert len(boxes) == len(sc.regions) == 4                       # WALL, START, RED, GREEN
     assert sorted(t.get_text() for t in ax.texts) == sorted(sc.regions)
+
+
+def test_a_start_region_over_two_rooms_starts_episodes_in_their_free_part_only():
+    """`{ rooms = [[0, 0], [0, 1]] }` covers the wall between the rooms; the world's start
+    sampler draws only from its free part, so resets (and exploring starts around them) never
+    hit the wall. A start region inside one room is sampled exactly as before."""
+    from autospec.envs.rooms import in_free_space, layout_tensors
+    from autospec.envs.samplers import free_part
+
+    text = GOOD.replace('S = { centre = [0, 0] }', 'S = { rooms = [[0, 0], [0, 1]] }')
+    world = parse_scenario(text, "wide.toml").world()
+    env = world.make_base_env(64)
+    starts = world.initial(4096, torch.Generator().manual_seed(0))
+    assert bool(in_free_space(starts, env.tables).all())
+    assert bool((starts[:, 1] > 10).any()) and bool((starts[:, 1] < 8).any())  # both rooms
+    env.reset()
+
+    centre = parse_scenario(GOOD, "good.toml")
+    region = centre.regions["S"].region
+    boxes = world.free_boxes
+    assert free_part(region, boxes) is region
+    assert free_part(centre.regions["G"].region | region, boxes) is not region
