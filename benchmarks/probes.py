@@ -89,11 +89,15 @@ def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
         if "autospec" in variants:
             cells.append(", ".join(r["autospec_accepted"]) or "none")
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
     for v in variants:
         means = [statistics.fmean(r[f"{v}_success"]) for r in rows if r[f"{v}_success"]]
         if means:
-            lines.append(f"\n- {v}: mean success over the {len(means)} probes "
+            lines.append(f"- {v}: mean success over the {len(means)} probes "
                          f"{statistics.fmean(means):.3f}; lowest {min(means):.3f}")
+    missing = [r["probe"] for r in rows if any(not r[f"{v}_success"] for v in variants)]
+    if missing:
+        lines.append(f"- probes with a trial that did not finish: {', '.join(missing)}")
     return "\n".join(lines) + "\n"
 
 
