@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--out", default="runs/probes")
     ap.add_argument("--results", default=str(RESULTS / "probes"),
                     help="writes RESULTS.md and RESULTS.csv")
+    ap.add_argument("--note", default="", help="a sentence added to the results file")
     args = ap.parse_args(argv)
     seeds, variants = parse_seeds(args.seeds), parse_variants(args.variants)
     files, out = probe_files(), Path(args.out)
@@ -118,8 +119,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     note = (f"{len(files)} probe files (`benchmarks/probes/`), run seeds {args.seeds}, "
             f"variants {', '.join(variants)}, every setting at the shipped defaults. Success: "
             f"end-to-end on the original specification (mean ± std over seeds). Oracle bound: "
-            f"the best original path under greedy geodesic descent, rooms worlds only. "
-            f"Commit {current_commit()}.")
+            f"the best original path under greedy geodesic descent, rooms worlds only."
+            + (f" {args.note}" if args.note else "") + f" Commit {current_commit()}.")
     Path(args.results).parent.mkdir(parents=True, exist_ok=True)
     Path(f"{args.results}.md").write_text(markdown(rows, variants, note))
     flat = [{k: " ".join(map(str, v)) if isinstance(v, list) else v for k, v in r.items()}
