@@ -13,3 +13,16 @@ def current_commit() -> str:
                               check=True).stdout.strip() or "unknown"
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def commit_note(note: str, extra: str = "") -> str:
+    """``note``, then ``extra`` (a sentence the caller adds), then the commit measured at."""
+    return note + (f" {extra}" if extra else "") + f" Commit {current_commit()}."
+
+
+def save_results(stem: str | Path, markdown: str, csv_text: str) -> None:
+    """Write ``STEM.md`` and ``STEM.csv`` (creating their folder) and print the Markdown."""
+    Path(f"{stem}.md").parent.mkdir(parents=True, exist_ok=True)
+    Path(f"{stem}.md").write_text(markdown)
+    Path(f"{stem}.csv").write_text(csv_text)
+    print(markdown, end="")

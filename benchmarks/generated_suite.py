@@ -24,7 +24,7 @@ from pathlib import Path
 from collections.abc import Sequence
 from typing import Any
 
-from benchmarks import current_commit
+from benchmarks import commit_note, save_results
 from autospec.envs.tasks import SHAPES, generate_task, task_toml
 from autospec.io import read_json
 from autospec.refine.operators import OPERATOR_ORDER
@@ -202,15 +202,12 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
 def _write(rows: list[dict[str, Any]], variants: list[str], args: argparse.Namespace,
            config: str) -> list[dict[str, Any]]:
-    note = (f"{len(rows)} task seeds ({args.seeds}), run seed 0 each, variants "
-            f"{', '.join(variants)}; [search] overrides: {config}. Oracle bound: the best "
-            f"path of the original graph under greedy geodesic descent "
-            f"(`autospec.envs.tasks`). Success: end-to-end on the original specification."
-            + (f" {args.note}" if args.note else "") + f" Commit {current_commit()}.")
-    Path(args.results).parent.mkdir(parents=True, exist_ok=True)
-    Path(f"{args.results}.md").write_text(markdown(rows, variants, note))
-    Path(f"{args.results}.csv").write_text(to_csv(rows))
-    print(Path(f"{args.results}.md").read_text(), end="")
+    note = commit_note(f"{len(rows)} task seeds ({args.seeds}), run seed 0 each, variants "
+                       f"{', '.join(variants)}; [search] overrides: {config}. Oracle bound: "
+                       f"the best path of the original graph under greedy geodesic descent "
+                       f"(`autospec.envs.tasks`). Success: end-to-end on the original "
+                       f"specification.", args.note)
+    save_results(args.results, markdown(rows, variants, note), to_csv(rows))
     return rows
 
 

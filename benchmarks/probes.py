@@ -27,7 +27,7 @@ from autospec.env_config import layout_for
 from autospec.io import read_json
 from autospec.scenario import Scenario, load_scenario
 from autospec.sweep import parse_seeds, parse_variants, run_sweep
-from benchmarks import current_commit
+from benchmarks import commit_note, save_results
 from benchmarks.generated_suite import mean_sd, to_csv
 
 PROBES = Path(__file__).resolve().parent / "probes"
@@ -116,17 +116,14 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     run_sweep([str(f) for f in files], seeds=seeds, variants=variants, workers=args.workers,
               out_dir=out, resume=out.exists(), plots=False)
     rows = collect(files, seeds, variants, out)
-    note = (f"{len(files)} probe files (`benchmarks/probes/`), run seeds {args.seeds}, "
-            f"variants {', '.join(variants)}, every setting at the shipped defaults. Success: "
-            f"end-to-end on the original specification (mean ± std over seeds). Oracle bound: "
-            f"the best original path under greedy geodesic descent, rooms worlds only."
-            + (f" {args.note}" if args.note else "") + f" Commit {current_commit()}.")
-    Path(args.results).parent.mkdir(parents=True, exist_ok=True)
-    Path(f"{args.results}.md").write_text(markdown(rows, variants, note))
+    note = commit_note(f"{len(files)} probe files (`benchmarks/probes/`), run seeds "
+                       f"{args.seeds}, variants {', '.join(variants)}, every setting at the "
+                       f"shipped defaults. Success: end-to-end on the original specification "
+                       f"(mean ± std over seeds). Oracle bound: the best original path under "
+                       f"greedy geodesic descent, rooms worlds only.", args.note)
     flat = [{k: " ".join(map(str, v)) if isinstance(v, list) else v for k, v in r.items()}
             for r in rows]                                  # per-seed values, space-separated
-    Path(f"{args.results}.csv").write_text(to_csv(flat))
-    print(Path(f"{args.results}.md").read_text(), end="")
+    save_results(args.results, markdown(rows, variants, note), to_csv(flat))
     return rows
 
 
