@@ -86,9 +86,9 @@ class SearchConfig(ConfigBase):
     """the operators' settings (the ``[search.refinement]`` table); hulls grow by
     ``margin`` = 5% of the rollouts' extent here (tight hulls make poor targets)"""
     keep_dirl_path: bool = True
-    """with refinement: after the last pass on a refined graph, also finish DiRL's pass on the
-    original graph (learned edges are reused) and offer its path too, so that the answer,
-    judged end to end, is never below DiRL's"""
+    """with refinement: offer DiRL's path on the original graph beside the refined one (its
+    pass runs after the refining passes unless ``dirl_first`` ran it already; learned edges
+    are reused), so that the answer, judged end to end, is never below DiRL's"""
     dirl_first: bool = True
     """with refinement: run DiRL's pass on the original graph first, and refine only when its
     path's estimate (the product of its edges' success probabilities) is below ``threshold``
