@@ -315,6 +315,17 @@ def table(runs: list[dict[str, Any]], variants: Sequence[str], target: float) ->
     return "\n".join(rows)
 
 
+def _cpu_model() -> str:
+    """The CPU's model name (Linux ``/proc/cpuinfo``), or the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Command line entry point; returns the JSON-ready results."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -359,8 +370,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
             "machine": platform.machine(), "torch": torch.__version__,
             "sb3": _version("stable_baselines3"), "load_average": os.getloadavg(),
-            "shared_machine": "yes: a 2-core host shared with other jobs; runs kept short "
-                              "(frame cap, few seeds), so wall times are noisy",
+            "cpu": _cpu_model(),
             "budget_frames_cap": "per run: runs[].budget", "target": args.target,
             "eval_episodes": args.eval_episodes, "eval_every_frames": FRAMES_PER_UPDATE,
             "lockstep_checks": [c for c in checks if c], "skipped": skipped}
