@@ -136,7 +136,31 @@ def show_scenario(scenario: "Scenario", out: Path) -> Iterable[str]:
     yield graph.to_mermaid()
     for path in _save(scenario_figure_set(scenario), out).values():
         yield f"wrote {path}"
+    if generated_seed_of(scenario) is None:
+        yield from _show_oracle(scenario)
     yield from _show_generated(scenario, out)
+
+
+def generated_seed_of(scenario: "Scenario") -> int | None:
+    """The task seed of a generated scenario (``generated:<seed>``), else None."""
+    from autospec.envs.tasks import generated_seed
+
+    return generated_seed(scenario.source)
+
+
+def _show_oracle(scenario: "Scenario") -> Iterable[str]:
+    """What the oracle says of a rooms-like scenario, and which edges it cannot complete."""
+    from autospec.envs.tasks import INFEASIBLE, annotation_lines
+
+    oracle = scenario.oracle()
+    if oracle is None:
+        return
+    yield from annotation_lines(oracle, scenario.env.edge_horizon)
+    if oracle.infeasible_edges:
+        yield (f"note: the oracle completes {', '.join(oracle.infeasible_edges)} from at "
+               f"most {INFEASIBLE:.0%} of the start states within [env].edge_horizon = "
+               f"{scenario.env.edge_horizon}; a learner is unlikely to do better unless a "
+               f"refinement goes round it (a longer horizon or other regions make it feasible)")
 
 
 def scenario_figure_set(scenario: "Scenario") -> dict[str, "Figure"]:
@@ -150,9 +174,9 @@ def scenario_figure_set(scenario: "Scenario") -> dict[str, "Figure"]:
 
 def _show_generated(scenario: "Scenario", out: Path) -> Iterable[str]:
     """For a generated task (``generated:<seed>``): the oracle's annotations and paths."""
-    from autospec.envs.tasks import generate_task, generated_seed, oracle_lines
+    from autospec.envs.tasks import generate_task, oracle_lines
 
-    task_seed = generated_seed(scenario.source)
+    task_seed = generated_seed_of(scenario)
     if task_seed is None:
         return
     from autospec.envs.plotting import plot_task_oracle, save_figure

@@ -42,7 +42,7 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, TypeVar
+from typing import TYPE_CHECKING, Any, Mapping, TypeVar
 
 from autospec.env_config import (ENV_KINDS, EnvConfig, WorldDefaults, arm_default_regions,
                                  base_regions, build_world, layout_for, world_defaults)
@@ -54,6 +54,9 @@ from autospec.specs.graph import AbstractGraph, compile_graph
 from autospec.specs.spec import Spec
 from autospec.trainers.config import PPOConfig, SACConfig, learner_config_class
 from autospec.world import World
+
+if TYPE_CHECKING:
+    from autospec.envs.tasks import TaskOracle
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "DEFAULT_SCENARIO",
            "DEFAULT_SCENARIO_NAME", "scenario_dir",
@@ -108,6 +111,18 @@ class Scenario:
     def world(self) -> World:
         """Build the world (generated worlds use :attr:`seed`)."""
         return build_world(self.env, self.regions, self.reward, self.seed, self.source)
+
+    def oracle(self) -> TaskOracle | None:
+        """The geodesic oracle's annotations (:mod:`autospec.envs.oracle`): every edge of the
+        original graph and every path by greedy descent within the edge horizon, from the
+        world's start states. None outside rooms-like worlds, which alone map their free
+        space."""
+        from autospec.envs.tasks import annotate
+
+        layout = layout_for(self.env, self.source, self.seed)
+        if layout is None:
+            return None
+        return annotate(layout, self.graph, self.world().initial.region, self.env.edge_horizon)
 
     @property
     def learner_name(self) -> str:

@@ -20,10 +20,6 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-import torch
-from autospec.envs.oracle import best_path_oracle, rooms_dynamics
-
-from autospec.env_config import layout_for
 from autospec.io import read_json
 from autospec.scenario import Scenario, load_scenario
 from autospec.sweep import parse_seeds, parse_variants, run_sweep
@@ -32,7 +28,6 @@ from benchmarks.generated_suite import mean_sd, to_csv
 
 PROBES = Path(__file__).resolve().parent / "probes"
 RESULTS = Path(__file__).resolve().parent / "results"
-ORACLE_STARTS = 128
 
 
 def probe_files() -> list[Path]:
@@ -41,16 +36,10 @@ def probe_files() -> list[Path]:
 
 
 def oracle_bound(scenario: Scenario) -> float | None:
-    """The best original path's success under greedy geodesic descent from 128 start states
-    (None outside rooms worlds, which have no geodesic field)."""
-    if scenario.env.kind != "rooms":
-        return None
-    world = scenario.world()
-    starts = world.initial(ORACLE_STARTS, torch.Generator().manual_seed(0))
-    paths = best_path_oracle(scenario.graph, world.free_boxes,
-                             rooms_dynamics(layout_for(scenario.env, scenario.name)), starts,
-                             scenario.env.edge_horizon)
-    return paths[0].success if paths else 0.0
+    """The best original path's success under the geodesic oracle (None outside rooms
+    worlds, which have no geodesic field)."""
+    oracle = scenario.oracle()
+    return None if oracle is None else oracle.bound
 
 
 def collect(files: list[Path], seeds: list[int], variants: list[str],

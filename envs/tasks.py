@@ -79,7 +79,7 @@ from .oracle import (ORACLE_CELL, EdgeOracle, PathOracle, best_path_oracle, edge
 
 __all__ = ["SHAPES", "GENERATED_PREFIX", "FEASIBLE", "INFEASIBLE", "GRID_STRETCH", "MAX_DRAWS",
            "ORACLE_STARTS", "CHECK_STARTS", "GeneratedTask", "TaskOracle", "generate_task", "annotate",
-           "task_toml", "oracle_lines", "generated_seed", "layout_connected"]
+           "task_toml", "oracle_lines", "annotation_lines", "generated_seed", "layout_connected"]
 
 SHAPES = ("chain", "or", "avoid", "union", "past", "combo")
 """The task shapes, in the order ``seed % 6`` picks them."""
@@ -541,15 +541,19 @@ def _generate(seed: int) -> GeneratedTask:
 
 def oracle_lines(task: GeneratedTask) -> list[str]:
     """The oracle's annotations of ``task`` as lines of text."""
-    o = task.oracle
-    best = " -> ".join(o.best_path or ()) or "none"
-    return [f"oracle (greedy geodesic descent, {ORACLE_STARTS} starts, {task.edge_horizon} "
-            f"steps per edge), shape {task.variant}:",
+    return annotation_lines(task.oracle, task.edge_horizon, f", shape {task.variant}")
+
+
+def annotation_lines(oracle: TaskOracle, horizon: int, what: str = "") -> list[str]:
+    """:class:`TaskOracle` annotations as lines of text (``what`` follows the heading)."""
+    best = " -> ".join(oracle.best_path or ()) or "none"
+    return [f"oracle (greedy geodesic descent, {ORACLE_STARTS} starts, {horizon} "
+            f"steps per edge){what}:",
             *(f"  {k}: {e.rate:.2f}" + (f" in {e.steps_median:.0f} steps (median)"
                                         if e.steps_median is not None else "")
-              for k, e in o.edges.items()),
-            f"  best path {best}: {o.bound:.2f}; only a refinement can succeed: "
-            f"{'yes' if o.only_refinement else 'no'}"]
+              for k, e in oracle.edges.items()),
+            f"  best path {best}: {oracle.bound:.2f}; only a refinement can succeed: "
+            f"{'yes' if oracle.only_refinement else 'no'}"]
 
 
 def task_toml(task: GeneratedTask) -> str:

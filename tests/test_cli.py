@@ -31,6 +31,23 @@ def test_show_draws_graph_and_layout(tmp_path, capsys):
         assert len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 20, name  # not blank
 
 
+def test_show_prints_what_the_oracle_can_do_and_names_an_edge_it_cannot(tmp_path, capsys):
+    """R00 -> R10 is one door, about 10 units: 20 steps do it, 5 cannot."""
+    assert main(["show", str(TINY), "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "oracle (greedy geodesic descent, 128 starts, 20 steps per edge):" in out
+    assert "  start->R10: 1.00 in " in out and "only a refinement can succeed: no" in out
+    assert "note:" not in out
+    short = tmp_path / "short.toml"
+    short.write_text(TINY.read_text().replace("edge_horizon = 20", "edge_horizon = 5"))
+    assert main(["show", str(short), "--out", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "  start->R10: 0.00" in out and "only a refinement can succeed: yes" in out
+    assert "note: the oracle completes start->R10 from at most 5% of the start states" in out
+    assert main(["show", "panda_wall", "--out", str(tmp_path / "arm")]) == 0
+    assert "oracle" not in capsys.readouterr().out      # no map of the arm's free space
+
+
 def test_bad_worker_counts_are_refused_before_any_work(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "or_refine", "--workers", "0", "--out", str(out), "--logger",
