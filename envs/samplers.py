@@ -144,9 +144,9 @@ def free_part(region: Region, free_boxes: Sequence[Box] | None) -> Region:
     if not free_boxes:
         return region
     lo, hi = region.bounding_box()
-    if tuple(region.dims) == tuple(free_boxes[0].dims) and any(
-            all(b_lo <= x for b_lo, x in zip(b.lo, lo)) and all(x <= b_hi for b_hi, x in zip(b.hi, hi))
-            for b in free_boxes):
+    inside = (all(a <= x for a, x in zip(b.lo, lo)) and all(x <= c for c, x in zip(b.hi, hi))
+              for b in free_boxes)
+    if tuple(region.dims) == tuple(free_boxes[0].dims) and any(inside):
         return region      # inside one free box: nothing to cut, and it samples the same states
     return region & functools.reduce(operator.or_, free_boxes)
 
