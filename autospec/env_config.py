@@ -66,7 +66,8 @@ class EnvConfig(ConfigBase):
     10x10 rooms maze, drawn from the run seed), point3d or panda (the panda_wall arm task:
     a point mass, or PyBullet's Panda arm)"""
     start: str | None = None
-    """the region where episodes begin (required for rooms; else ``"START"``)"""
+    """the region where episodes begin (required for rooms; gridworld100: its ``"Start"``;
+    else ``"START"``)"""
     edge_horizon: int = setting(20, gt=0)
     """steps allowed for one edge"""
     task_horizon: int = setting(150, gt=0)
@@ -119,7 +120,9 @@ class EnvConfig(ConfigBase):
     @property
     def start_region(self) -> str:
         """The name of the region where episodes begin."""
-        return self.start if self.start is not None else "START"
+        if self.start is not None:
+            return self.start
+        return "Start" if self.kind == "gridworld100" else "START"   # the maze's own name
 
     @property
     def state_dim(self) -> int:
@@ -247,6 +250,23 @@ def _gridworld(seed: int):
     return generate_gridworld100(seed)
 
 
+def free_start_region(start: Named, layout: "RoomsLayout", source: str) -> Any:
+    """The free part of a rooms world's start region: a region over several rooms covers
+    walls, where no episode may begin (``free_part``; a region inside one room or door is
+    returned as it is). Raises :class:`SpecError` naming ``[env].start`` when no free part
+    is found."""
+    region = free_part(start.region, layout.free_boxes())
+    if region is not start.region:
+        import torch
+
+        try:
+            region.sample(1, torch.Generator().manual_seed(0), max_draws=200_000)
+        except SpecError:
+            raise SpecError(f"[env].start: the region {start.name!r} has no free space: it "
+                            f"lies in walls or outside the grid", source=source) from None
+    return region
+
+
 def layout_for(env: EnvConfig, source: str, seed: int = 0) -> "RoomsLayout | None":
     """The rooms layout of a rooms-like world (None for other kinds)."""
     from autospec.envs.layouts import Door, RoomsLayout, door_key, get_layout
@@ -327,8 +347,7 @@ def build_world(env: EnvConfig, regions: Mapping[str, Named], reward: EdgeReward
         layout = layout_for(env, source, seed)
         if env.kind == "gridworld100":
             regions = {**base_regions(env, seed), **regions}
-        # a start region over several rooms covers walls, where no episode may begin
-        initial = RegionSampler(free_part(regions[start_name].region, layout.free_boxes()), 2)
+        initial = RegionSampler(free_start_region(regions[start_name], layout, source), 2)
         noise = env.action_noise
 
         def make_rooms(n: int) -> Any:

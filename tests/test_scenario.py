@@ -197,6 +197,7 @@ BAD = {  # file in tests/data/bad -> the table and key its message must name
     "train_key_typo": "[train]: unknown key 'lrr'; did you mean 'lr'?",
     "learner_unknown": "[train].learner: unknown learner 'dqn'; choose one of ['ppo', 'sac']",
     "learner_sac_with_a_ppo_key": "[train]: unknown key 'minibatch_size'",
+    "start_in_a_wall": "[env].start: the region 'START' has no free space",
 }
 
 
@@ -356,3 +357,11 @@ def test_a_start_region_over_two_rooms_starts_episodes_in_their_free_part_only()
     boxes = world.free_boxes
     assert free_part(region, boxes) is region
     assert free_part(centre.regions["G"].region | region, boxes) is not region
+
+
+def test_a_gridworld100_file_without_start_begins_in_the_mazes_own_start_region():
+    sc = parse_scenario('[env]\nkind = "gridworld100"\nseed = 3\n[spec]\n'
+                        'formula = "achieve M1 or achieve M2"\n', "maze.toml")
+    assert sc.env.start_region == "Start"
+    starts = sc.world().initial(16, torch.Generator().manual_seed(0))
+    assert bool(sc.regions["Start"].region.contains(starts).all())
