@@ -411,6 +411,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # outside a run's own handler (loading, drawing): nothing to keep
         print(f"autospec {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:    # the reader went away (`autospec show ... | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

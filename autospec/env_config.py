@@ -267,6 +267,26 @@ def free_start_region(start: Named, layout: "RoomsLayout", source: str) -> Any:
     return region
 
 
+def check_arm_start(env: EnvConfig, start: Named, source: str) -> None:
+    """Refuse, naming ``[env].start``, an arm world's start region that reaches outside the
+    workspace or into the wall (checked on 4,096 of its states, drawn with seed 0): the env
+    would refuse such start states at its first reset."""
+    import torch
+
+    from autospec.envs.point3d import PANDA_WORKSPACE
+
+    states = start.region.sample(4096, torch.Generator().manual_seed(0)).double()
+    for what, box, bad in (("reaches outside the workspace", PANDA_WORKSPACE, False),
+                           ("reaches into the wall", _arm_wall(env), True)):
+        lo, hi = (torch.tensor(v, dtype=torch.float64) for v in (box.lo, box.hi))
+        inside = ((states >= lo) & (states <= hi)).all(-1)
+        wrong = inside if bad else ~inside
+        if bool(wrong.any()):
+            example = [round(x, 3) for x in states[wrong][0].tolist()]
+            raise SpecError(f"[env].start: the region {start.name!r} {what} "
+                            f"{[list(box.lo), list(box.hi)]}, e.g. at {example}", source=source)
+
+
 def layout_for(env: EnvConfig, source: str, seed: int = 0) -> "RoomsLayout | None":
     """The rooms layout of a rooms-like world (None for other kinds)."""
     from autospec.envs.layouts import Door, RoomsLayout, door_key, get_layout

@@ -45,8 +45,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, TypeVar
 
 from autospec.env_config import (ENV_KINDS, EnvConfig, WorldDefaults, arm_default_regions,
-                                 base_regions, build_world, free_start_region, layout_for,
-                                 world_defaults)
+                                 base_regions, build_world, check_arm_start, free_start_region,
+                                 layout_for, world_defaults)
 from autospec.envs.edge_task import EdgeReward
 from autospec.search import SearchConfig
 from autospec.settings import ConfigBase, ConfigError, did_you_mean
@@ -320,6 +320,8 @@ def parse_scenario(text: str, source: str = "<scenario>", *,
                                           f"{sorted(regions)}")
     if layout is not None:
         free_start_region(regions[env.start_region], layout, source)
+    elif env.kind in ("point3d", "panda"):
+        check_arm_start(env, regions[env.start_region], source)
     for rname, r in regions.items():
         try:
             r.region.check_state_dim(env.state_dim, where=f"region {rname}")

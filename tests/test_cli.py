@@ -48,6 +48,13 @@ def test_show_prints_what_the_oracle_can_do_and_names_an_edge_it_cannot(tmp_path
     assert "oracle" not in capsys.readouterr().out      # no map of the arm's free space
 
 
+def test_a_reader_that_stops_early_gets_no_traceback():
+    """`autospec show --format | true`: the reader is gone before the first line is printed."""
+    proc = subprocess.run(f"{sys.executable} -m autospec.cli show --format | true",
+                          shell=True, capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
 def test_bad_worker_counts_are_refused_before_any_work(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "or_refine", "--workers", "0", "--out", str(out), "--logger",

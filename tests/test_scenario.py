@@ -198,6 +198,8 @@ BAD = {  # file in tests/data/bad -> the table and key its message must name
     "learner_unknown": "[train].learner: unknown learner 'dqn'; choose one of ['ppo', 'sac']",
     "learner_sac_with_a_ppo_key": "[train]: unknown key 'minibatch_size'",
     "start_in_a_wall": "[env].start: the region 'START' has no free space",
+    "arm_start_outside_workspace": "[env].start: the region 'S' reaches outside the workspace",
+    "arm_start_in_the_wall": "[env].start: the region 'S' reaches into the wall",
 }
 
 
