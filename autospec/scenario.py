@@ -378,12 +378,14 @@ def read_scenario_file(path: Path) -> str:
     except OSError as e:
         raise SpecError(f"cannot read: {e.strerror or e}", source=str(path)) from None
     try:
-        text = data.decode("utf-8")
+        text = data.decode("utf-8-sig")       # editors on Windows may write a byte-order mark
     except UnicodeDecodeError:
         text = "\0"
     if "\0" in text:
         raise SpecError("not a text file (a scenario is TOML text)", source=str(path))
     return text
+
+
 def generated_scenario_text(name: str) -> str | None:
     """The TOML text of the generated task ``generated:<seed>`` (:mod:`autospec.envs.tasks`);
     None for any other name."""

@@ -230,6 +230,15 @@ def test_a_folder_or_a_binary_file_is_not_a_scenario(tmp_path):
         load_scenario(str(binary))
 
 
+def test_a_file_saved_with_a_byte_order_mark_or_crlf_line_ends_loads(tmp_path):
+    text = (DATA / "tiny.toml").read_text()
+    bom, crlf = tmp_path / "bom.toml", tmp_path / "crlf.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    crlf.write_bytes(text.replace("\n", "\r\n").encode())
+    for path in (bom, crlf):
+        assert load_scenario(str(path)).formula == "achieve R10"
+
+
 def test_search_embeds_the_refinement_options_instead_of_copying_them():
     from autospec.refine.operators import OPERATOR_ORDER, RefineOptions
     from autospec.search import SearchConfig
