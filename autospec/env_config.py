@@ -278,8 +278,7 @@ def check_arm_start(env: EnvConfig, start: Named, source: str) -> None:
     states = start.region.sample(4096, torch.Generator().manual_seed(0)).double()
     for what, box, bad in (("reaches outside the workspace", PANDA_WORKSPACE, False),
                            ("reaches into the wall", _arm_wall(env), True)):
-        lo, hi = (torch.tensor(v, dtype=torch.float64) for v in (box.lo, box.hi))
-        inside = ((states >= lo) & (states <= hi)).all(-1)
+        inside = box.robustness(states) >= 0                   # the closed box, as the env's
         wrong = inside if bad else ~inside
         if bool(wrong.any()):
             example = [round(x, 3) for x in states[wrong][0].tolist()]

@@ -1,6 +1,6 @@
 """Probe scenarios: the shipped defaults on hand-written tasks that no setting was tuned on.
 
-    python -m benchmarks.probes [--seeds 0-1] [--variants dirl,autospec] [--workers 2]
+    python -m benchmarks.probes [--seeds 0-2] [--variants dirl,autospec] [--workers 2]
         [--out runs/probes] [--results benchmarks/results/probes]
 
 The files in ``benchmarks/probes/`` vary what the generated suite keeps fixed: room sizes,
@@ -92,7 +92,7 @@ def markdown(rows: list[dict[str, Any]], variants: list[str], note: str) -> str:
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default="0-1", help="run seeds: '0-1', '0,2' (default 0-1)")
+    ap.add_argument("--seeds", default="0-2", help="run seeds: '0-2', '0,2' (default 0-2)")
     ap.add_argument("--variants", default="dirl,autospec")
     ap.add_argument("--workers", type=int, default=None, help="trials at once")
     ap.add_argument("--out", default="runs/probes")

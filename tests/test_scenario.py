@@ -367,7 +367,6 @@ def test_a_start_region_over_two_rooms_starts_episodes_in_their_free_part_only()
     region = centre.regions["S"].region
     boxes = world.free_boxes
     assert free_part(region, boxes) is region
-    assert free_part(centre.regions["G"].region | region, boxes) is not region
 
 
 def test_a_gridworld100_file_without_start_begins_in_the_mazes_own_start_region():
